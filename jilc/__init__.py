@@ -1,0 +1,21 @@
+"""jilc: JAX-accelerated batch experiments for constrained iterative learning control."""
+
+import jax as _jax
+
+# The numerics are float64 throughout (ILC accumulates corrections over many trials).
+_jax.config.update("jax_enable_x64", True)
+
+from .robot import Robot as Robot
+from .robot import paper_robot as paper_robot
+from .robot import paper_estimate as paper_estimate
+from .robot import cylinder_inertia as cylinder_inertia
+from .robot import validate_robot as validate_robot
+from .dynamics import mass_matrix as mass_matrix
+from .dynamics import bias_forces as bias_forces
+from .dynamics import gravity_forces as gravity_forces
+from .dynamics import inverse_dynamics as inverse_dynamics
+from .dynamics import forward_dynamics as forward_dynamics
+from .dynamics import christoffel_symbols as christoffel_symbols
+from .dynamics import coriolis_matrix as coriolis_matrix
+
+__version__ = "0.1.0"
