@@ -1,0 +1,83 @@
+"""RK4: measured convergence order and agreement with a high-order reference."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import jilc
+from jilc.integrate import rk4_integrate, rk4_step
+from jilc.reference import desired, disturbance
+
+ORDER_TOL = 0.2
+DOP853_RTOL = 1e-12
+
+
+def test_measured_order_is_four_on_exact_solution():
+    """y' = y cos t, y(0) = 1 has y = exp(sin t); measured over h = 0.1 .. 0.1/32."""
+    f = lambda t, y, args: y * jnp.cos(t)
+    T = 2.0
+    errors, hs = [], []
+    for k in range(6):
+        steps = 10 * 2**k
+        h = T / steps
+        _, ys = rk4_integrate(f, jnp.asarray(1.0), 0.0, h, steps, save_every=steps)
+        errors.append(abs(float(ys[-1]) - np.exp(np.sin(T))))
+        hs.append(h)
+    slopes = np.diff(np.log(errors)) / np.diff(np.log(hs))
+    order = np.polyfit(np.log(hs), np.log(errors), 1)[0]
+    print(f"RK4 measured order {order:.4f}, pairwise slopes {np.round(slopes, 3)}")
+    assert abs(order - 4.0) <= ORDER_TOL, (order, slopes)
+    assert np.all(np.abs(slopes - 4.0) <= 2 * ORDER_TOL), slopes
+
+
+def test_rk4_step_on_pytree_state():
+    f = lambda t, y, args: {"a": y["b"], "b": -y["a"] * args}
+    y = rk4_step(f, 0.0, {"a": jnp.asarray(1.0), "b": jnp.asarray(0.0)}, 1e-2, 1.0)
+    # exact: cos(h), -sin(h); local error O(h^5)
+    assert abs(float(y["a"]) - np.cos(1e-2)) < 1e-11
+    assert abs(float(y["b"]) + np.sin(1e-2)) < 1e-11
+
+
+def _closed_loop(robot, estimate, Kp, Kv):
+    """The arm under feedback (3.1) with u_ff = 0 and the disturbance (3.7)."""
+
+    def f(t, y, args):
+        q, qd = y[:3], y[3:]
+        q_d, qd_d, qdd_d = desired(t)
+        Ahat = jilc.mass_matrix(estimate, q)
+        u = Ahat @ (qdd_d + Kv @ (qd_d - qd) + Kp @ (q_d - q)) + disturbance(t)
+        return jnp.concatenate([qd, jilc.forward_dynamics(robot, q, qd, u)])
+
+    return f
+
+
+@pytest.fixture(scope="module")
+def closed_loop():
+    robot = jilc.paper_robot()
+    estimate = jilc.paper_estimate()
+    Kp, Kv = 120.0 * np.eye(3), 60.0 * np.eye(3)
+    f = _closed_loop(robot, estimate, Kp, Kv)
+    q0, qd0, _ = desired(0.0)
+    y0 = jnp.concatenate([q0, qd0])
+    f_jit = jax.jit(lambda t, y: f(t, y, None))
+    sol = solve_ivp(
+        lambda t, y: np.asarray(f_jit(t, y)),
+        (0.0, 1.0), np.asarray(y0), method="DOP853", rtol=DOP853_RTOL, atol=1e-14,
+    )
+    assert sol.success
+    return f, y0, sol.y[:, -1]
+
+
+def test_closed_loop_arm_matches_dop853_and_error_shrinks_16x(closed_loop):
+    f, y0, y_ref = closed_loop
+    errs = {}
+    for h in (1e-3, 5e-4):
+        steps = int(round(1.0 / h))
+        _, ys = jax.jit(lambda y: rk4_integrate(f, y, 0.0, h, steps, save_every=steps))(y0)
+        errs[h] = float(np.max(np.abs(np.asarray(ys[-1]) - y_ref)))
+    assert errs[1e-3] < 1e-6, errs
+    ratio = errs[1e-3] / errs[5e-4]
+    print(f"RK4 closed loop vs DOP853: errors {errs}, ratio {ratio:.2f}")
+    assert 16.0 * 0.75 <= ratio <= 16.0 * 1.25, (ratio, errs)
