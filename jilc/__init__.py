@@ -19,3 +19,14 @@ from .dynamics import christoffel_symbols as christoffel_symbols
 from .dynamics import coriolis_matrix as coriolis_matrix
 
 __version__ = "0.1.0"
+from .integrate import rk4_step as rk4_step
+from .integrate import rk4_integrate as rk4_integrate
+from .reference import desired as desired
+from .reference import disturbance as disturbance
+from .contraction import contraction_factor as contraction_factor
+from .ilc import Gains as Gains
+from .ilc import IlcResult as IlcResult
+from .ilc import paper_gains as paper_gains
+from .ilc import stack_gains as stack_gains
+from .ilc import default_bounds as default_bounds
+from .ilc import run_ilc as run_ilc

@@ -23,8 +23,9 @@ Choices where SPEC leaves room (documented again at the functions):
 * After the stop sample j* the sampled state is frozen: ``q[j] = q[j*]`` (the
   violating state, which *was* reached) for j > j*; errors after j* are reported as
   zero.
-* ``max_abs_error`` / ``error_norm_max`` are maxima over the samples j < j* (all
-  samples 0..N when the trial is not cut); if j* = 0 they are taken at sample 0.
+* ``max_abs_error`` / ``error_norm_max`` are maxima over the measured samples
+  0..j*, the violating sample included (all samples 0..N when the trial is not
+  cut); after a divergence at j*, over the samples j < j* (sample 0 if j* = 0).
 * A sampled state that is non-finite or exceeds ``divergence_guard`` (in any
   |q_i| or |q'_i|) ends the trial as *diverged* at that sample (checked before the
   constraint); its numbers are those of the last finite sample, never NaN.
@@ -308,8 +309,8 @@ class TrialResult(NamedTuple):
     j_star: int  # first violating sample, N+1 if none
     stop_time: float  # t_{j*} if j* <= N else T
     stop_joint: int  # BEA: argmax_i |e_i(t_j*)|; CO: lowest joint out of box; -1
-    max_abs_error: np.ndarray  # (n,) max_{j < j*} |e_i(t_j)|
-    error_norm_max: float  # max_{j < j*} ||e(t_j)||_2
+    max_abs_error: np.ndarray  # (n,) max_{j <= j*} |e_i(t_j)|
+    error_norm_max: float  # max_{j <= j*} ||e(t_j)||_2
     q: np.ndarray  # (N+1, n) sampled positions, frozen at q[j*] after j*
     qd: np.ndarray  # (N+1, n) sampled velocities, frozen likewise
     e: np.ndarray  # (N+1, n) e_j = q_d(t_j) - q_j for j <= j*, zero after
@@ -389,7 +390,7 @@ def trial(
     Returns:
       :class:`TrialResult`. Sampled states after j* are frozen at the state of
       sample j* (the violating state, which was reached); ``e`` is zero after j*;
-      the error maxima run over samples j < j* (over sample 0 alone if j* = 0).
+      the error maxima run over the measured samples 0..j* (see the module notes).
     """
     algorithm = str(algorithm).lower()
     if algorithm not in ALGORITHMS:
@@ -501,8 +502,13 @@ def trial(
     if j_star <= N:
         Q[j_star + 1 :] = Q[j_star]
         QD[j_star + 1 :] = QD[j_star]
-    # Error maxima over the samples j < j* (sample 0 alone if j* = 0).
-    reached = E[: max(min(j_star, N + 1), 1)]
+    # Error maxima over the measured samples 0..j*: the violating sample was
+    # measured (so a cut BEA trial reports ||e|| >= eps, as in the paper's Fig. 3);
+    # a diverged sample was not (samples j < j*, sample 0 alone if j* = 0).
+    if diverged:
+        reached = E[: max(j_star, 1)]
+    else:
+        reached = E[: min(j_star + 1, N + 1)]
     max_abs_error = np.abs(reached).max(axis=0)
     error_norm_max = float(np.linalg.norm(reached, axis=1).max())
     converged_trial = bool(j_star == N + 1 and np.all(max_abs_error < mu))

@@ -1,0 +1,571 @@
+"""Constrained state-space ILC: BEA, CO and unconstrained ILC as batched trials.
+
+One trial (SPEC section 3) is a single ``lax.scan`` over the N+1 samples of the
+grid. At sample j the body
+
+1. checks the constraint on the sampled state x_j (BEA hypercylinder, CO box, or
+   none) and the divergence guard; the first violation sets j* and clears the
+   run's ``alive`` mask, after which its state is frozen;
+2. evaluates the control (3.1) + disturbance (3.7) and the true acceleration at
+   x_j: this is both the first RK4 stage and the q''_j of the learning update
+   (3.2), so learning costs no extra dynamics evaluation and no trajectory is
+   stored;
+3. emits u_{k+1}(t_j) = u_k(t_j) + alive * L(q_j)[...]  (3.2);
+4. integrates to t_{j+1} with ``substeps`` RK4 steps, the feed-forward held at
+   u_k(t_j) (zero-order hold).
+
+Every run of a batch carries its own gains, algorithm, eps, box and disturbance
+scale as array leaves, so a mixed batch compiles once. The iteration loop is a
+Python loop around one jitted trial-and-update function: finished runs are
+masked (their u and statistics frozen), nothing is recompiled across iterations.
+
+Every per-run array below has the batch axis B last (e.g. q is a tuple of n
+arrays of shape (B,)): each dynamics evaluation is then plain elementwise
+arithmetic over the batch, which XLA fuses into one loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _linalg as la
+from . import dynamics as dyn
+from .reference import desired as paper_desired
+from .reference import disturbance as paper_disturbance
+from .robot import Robot, validate_robot
+
+__all__ = [
+    "ALGORITHMS",
+    "Gains",
+    "IlcResult",
+    "paper_gains",
+    "stack_gains",
+    "default_bounds",
+    "run_ilc",
+    "trace_count",
+]
+
+ALGORITHMS = ("ilc", "bea", "co")  # index = the code carried per run
+_ILC, _BEA, _CO = 0, 1, 2
+
+
+class Gains(NamedTuple):
+    """Feedback (3.1) and learning (3.2) gains.
+
+    Each field is (n,) (a diagonal), (n, n), or with a leading batch axis (B, n, n)
+    (or (B, n) diagonals when B != n).
+    """
+
+    Kp: np.ndarray  # position feedback [1/s^2]
+    Kv: np.ndarray  # velocity feedback [1/s]
+    Lp: np.ndarray  # position learning [1/s^2]
+    Lv: np.ndarray  # velocity learning [1/s]
+
+
+_PAPER_GAINS = {
+    "set1": dict(Kp=[120.0] * 3, Kv=[60.0] * 3, Lp=[100.0] * 3, Lv=[20.0] * 3),  # (3.8)
+    "set2": dict(Kp=[150.0] * 3, Kv=[80.0] * 3, Lp=[70.0] * 3, Lv=[15.0] * 3),  # (3.11)
+    "set3": dict(  # (3.12)
+        Kp=[100.0, 120.0, 130.0], Kv=[20.0, 40.0, 60.0], Lp=[65.0, 70.0, 80.0], Lv=[15.0, 20.0, 45.0]
+    ),
+}
+
+
+def paper_gains(name: str) -> Gains:
+    """The paper's gain set "set1" (3.8), "set2" (3.11) or "set3" (3.12), as (3, 3) matrices."""
+    if name not in _PAPER_GAINS:
+        raise ValueError(f"gain_set: unknown name {name!r}; expected one of {sorted(_PAPER_GAINS)}")
+    return Gains(**{k: np.diag(np.asarray(v)) for k, v in _PAPER_GAINS[name].items()})
+
+
+def stack_gains(gains: Sequence[Gains], n: int | None = None) -> Gains:
+    """Stack gain sets into one batched :class:`Gains` of (B, n, n) matrices."""
+    gains = list(gains)
+    if not gains:
+        raise ValueError("stack_gains: need at least one gain set")
+    if n is None:
+        n = np.shape(gains[0].Kp)[-1]
+    mats = [_gain_matrices(g, n) for g in gains]
+    return Gains(*[np.concatenate([m[f] for m in mats]) for f in range(4)])
+
+
+def _gain_matrix(value, n: int, name: str) -> np.ndarray:
+    """(n,), (n, n), (B, n) or (B, n, n) -> (B, n, n) float64 (B = 1 if unbatched)."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim == 1 and a.shape == (n,):
+        return np.diag(a)[None]
+    if a.ndim == 2 and a.shape == (n, n):
+        return a[None]
+    if a.ndim == 2 and a.shape[1] == n:
+        return np.stack([np.diag(row) for row in a])
+    if a.ndim == 3 and a.shape[1:] == (n, n):
+        return a
+    raise ValueError(
+        f"gains.{name}: expected shape (n,), (n, n), (B, n) or (B, n, n) with n={n}, got {a.shape}"
+    )
+
+
+def _gain_matrices(gains: Gains, n: int) -> list:
+    return [_gain_matrix(getattr(gains, f), n, f) for f in Gains._fields]
+
+
+def default_bounds(eps: float = 0.3, T: float = 2.0 * math.pi, num: int = 100_001):
+    """SPEC's CO box: Q_max_i = max_t |q_d,i(t)| + eps, Q_min = -Q_max. Returns (Q_min, Q_max)."""
+    t = np.linspace(0.0, T, num)
+    q_d = np.asarray(paper_desired(t)[0])
+    q_max = np.max(np.abs(q_d), axis=0) + eps
+    return -q_max, q_max
+
+
+class _Params(NamedTuple):
+    """Per-run parameters, batch axis last. Entries are arrays of shape (B,)."""
+
+    Kp: tuple  # n x n nested
+    Kv: tuple
+    Lp: tuple
+    Lv: tuple
+    algorithm: jax.Array  # (B,) int32 index into ALGORITHMS
+    eps: jax.Array  # (B,) BEA radius
+    mu: jax.Array  # (B,) accuracy goal
+    q_min: tuple  # n x (B,)
+    q_max: tuple  # n x (B,)
+    disturbance_scale: jax.Array  # (B,)
+    guard: jax.Array  # (B,) divergence guard on |q|, |q'|
+
+
+class _TrialStats(NamedTuple):
+    j_star: jax.Array  # (B,) int32, N+1 if not cut
+    stop_joint: jax.Array  # (B,) int32, -1 if not cut
+    max_abs_error: jax.Array  # (n, B) max over measured samples of |e_i|
+    error_norm_max: jax.Array  # (B,) max over measured samples of ||e||_2
+    diverged: jax.Array  # (B,) bool
+
+
+@dataclasses.dataclass(frozen=True)
+class _Static:
+    """What fixes shapes and code: Python values, hashed into the jit cache key."""
+
+    n: int
+    N: int
+    dt_eff: float
+    substeps: int
+    shared_kinematics: bool
+    reference: Callable
+    disturbance: Callable
+
+
+def _mat(M, x):
+    return [sum(M[i][k] * x[k] for k in range(len(x))) for i in range(len(M))]
+
+
+def _make_trial(st: _Static):
+    """Build the pure trial function for the static configuration ``st``."""
+    n, h = st.n, st.dt_eff / st.substeps
+
+    def signals(t):
+        q_d, qd_d, qdd_d = st.reference(t)
+        eta = st.disturbance(t)
+        return ([q_d[..., i] for i in range(n)], [qd_d[..., i] for i in range(n)],
+                [qdd_d[..., i] for i in range(n)], [eta[..., i] for i in range(n)])
+
+    def acceleration(robot, estimate, p, u_j, t, q, qd):
+        """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q)."""
+        q_d, qd_d, qdd_d, eta = signals(t)
+        links = dyn._kinematics(robot, q)
+        links_hat = links if st.shared_kinematics else dyn._kinematics(estimate, q)
+        A = dyn._mass_matrix(robot, links)
+        Ahat = dyn._mass_matrix(estimate, links_hat)
+        e = [q_d[i] - q[i] for i in range(n)]
+        ed = [qd_d[i] - qd[i] for i in range(n)]
+        Kp_e, Kv_ed = _mat(p.Kp, e), _mat(p.Kv, ed)
+        fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
+        bias = dyn._rnea(robot, links, qd, None, gravity=True)
+        fric = dyn._friction(robot, qd)
+        rhs = [u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i] for i in range(n)]
+        qdd = la.cholesky_solve(A, rhs)
+        return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
+
+    def rk4(robot, estimate, p, u_j, t, q, qd, k1):
+        """``substeps`` classic RK4 steps from t; ``k1`` is the first stage's q''."""
+        for s in range(st.substeps):
+            ts = t + s * h
+            a1 = k1 if s == 0 else acceleration(robot, estimate, p, u_j, ts, q, qd)[0]
+            v1 = qd
+            q2 = [q[i] + 0.5 * h * v1[i] for i in range(n)]
+            v2 = [qd[i] + 0.5 * h * a1[i] for i in range(n)]
+            a2 = acceleration(robot, estimate, p, u_j, ts + 0.5 * h, q2, v2)[0]
+            q3 = [q[i] + 0.5 * h * v2[i] for i in range(n)]
+            v3 = [qd[i] + 0.5 * h * a2[i] for i in range(n)]
+            a3 = acceleration(robot, estimate, p, u_j, ts + 0.5 * h, q3, v3)[0]
+            q4 = [q[i] + h * v3[i] for i in range(n)]
+            v4 = [qd[i] + h * a3[i] for i in range(n)]
+            a4 = acceleration(robot, estimate, p, u_j, ts + h, q4, v4)[0]
+            q = [q[i] + (h / 6.0) * (v1[i] + 2.0 * (v2[i] + v3[i]) + v4[i]) for i in range(n)]
+            qd = [qd[i] + (h / 6.0) * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(n)]
+        return q, qd
+
+    def trial(robot, estimate, p: _Params, u, active, record: bool):
+        """One trial k for every run; returns (u_{k+1}, stats[, q trajectory]).
+
+        Args:
+          u: tuple of n arrays (N+1, B), the feed-forward u_k on the grid.
+          active: (B,) bool; inactive runs are frozen from sample 0.
+        """
+        B = active.shape[0]
+        q_d0, qd_d0, _, _ = signals(jnp.asarray(0.0))
+        q0 = [jnp.broadcast_to(q_d0[i], (B,)) for i in range(n)]  # (3.4): x_k(0) = x_d(0)
+        qd0 = [jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)]
+        init = dict(
+            q=q0, qd=qd0, alive=active,
+            j_star=jnp.full((B,), st.N + 1, jnp.int32),
+            stop_joint=jnp.full((B,), -1, jnp.int32),
+            max_abs=[jnp.zeros((B,)) for _ in range(n)],
+            norm_max=jnp.zeros((B,)),
+            diverged=jnp.zeros((B,), bool),
+        )
+
+        def body(c, xs):
+            j, u_j = xs
+            u_j = list(u_j)
+            t = j * st.dt_eff
+            q, qd, alive = c["q"], c["qd"], c["alive"]
+            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(robot, estimate, p, u_j, t, q, qd)
+
+            # Constraint check on the sampled state x_j (SPEC section 3).
+            abs_e = [jnp.abs(ei) for ei in e]
+            norm_e = jnp.sqrt(sum(ei * ei for ei in e))
+            bea_cut = norm_e >= p.eps
+            outside = [(q[i] <= p.q_min[i]) | (q[i] >= p.q_max[i]) for i in range(n)]
+            co_cut = outside[0]
+            for i in range(1, n):
+                co_cut = co_cut | outside[i]
+            cut = jnp.where(p.algorithm == _BEA, bea_cut, jnp.where(p.algorithm == _CO, co_cut, False))
+            finite = jnp.isfinite(norm_e)
+            for i in range(n):
+                finite = finite & jnp.isfinite(qd[i]) & jnp.isfinite(qdd[i])
+                finite = finite & (jnp.abs(q[i]) <= p.guard) & (jnp.abs(qd[i]) <= p.guard)
+            diverged = alive & ~finite
+            cut = alive & cut & finite
+            # Stop cause: BEA -> joint of largest |e_i|; CO -> lowest-index joint outside.
+            bea_joint = jnp.argmax(jnp.stack(abs_e), axis=0).astype(jnp.int32)
+            co_joint = jnp.argmax(jnp.stack(outside), axis=0).astype(jnp.int32)
+            joint = jnp.where(p.algorithm == _BEA, bea_joint, co_joint)
+
+            # Error statistics over the measured samples 0..j* (the violating sample
+            # is measured too, so a cut BEA trial reports ||e|| >= eps, as in Fig. 3).
+            measured = alive & finite
+            max_abs = [jnp.where(measured, jnp.maximum(c["max_abs"][i], abs_e[i]), c["max_abs"][i])
+                       for i in range(n)]
+            norm_max = jnp.where(measured, jnp.maximum(c["norm_max"], norm_e), c["norm_max"])
+
+            stopped = cut | diverged
+            j_star = jnp.where(stopped, j, c["j_star"])
+            stop_joint = jnp.where(cut, joint, c["stop_joint"])
+            alive = alive & ~stopped
+
+            # Learning update (3.2) with L = Ahat, only for samples j < j*.
+            learn = _mat(Ahat, [qdd_d[i] - qdd[i] + sum(p.Lv[i][k] * ed[k] for k in range(n))
+                                + sum(p.Lp[i][k] * e[k] for k in range(n)) for i in range(n)])
+            u_next = tuple(jnp.where(alive, u_j[i] + learn[i], u_j[i]) for i in range(n))
+
+            # Integrate to t_{j+1} (zero-order hold of u_k(t_j)); frozen after j*.
+            q_new, qd_new = rk4(robot, estimate, p, u_j, t, q, qd, qdd)
+            c = dict(
+                q=[jnp.where(alive, q_new[i], q[i]) for i in range(n)],
+                qd=[jnp.where(alive, qd_new[i], qd[i]) for i in range(n)],
+                alive=alive, j_star=j_star, stop_joint=stop_joint,
+                max_abs=max_abs, norm_max=norm_max, diverged=c["diverged"] | diverged,
+            )
+            out = (u_next, tuple(q)) if record else (u_next, None)
+            return c, out
+
+        js = jnp.arange(st.N + 1, dtype=jnp.int32)
+        c, (u_next, q_traj) = jax.lax.scan(body, init, (js, u))
+        stats = _TrialStats(
+            j_star=c["j_star"], stop_joint=c["stop_joint"],
+            max_abs_error=jnp.stack(c["max_abs"]), error_norm_max=c["norm_max"],
+            diverged=c["diverged"],
+        )
+        return u_next, stats, q_traj
+
+    return trial
+
+
+_TRACES = {"iteration": 0}
+
+
+def trace_count() -> int:
+    """How many times the batched ILC iteration has been traced (compiled)."""
+    return _TRACES["iteration"]
+
+
+@functools.partial(jax.jit, static_argnames=("st", "record"), donate_argnames=("u",))
+def _iteration(st: _Static, robot, estimate, p: _Params, u, active, last, record=False):
+    """Trial k and update for the whole batch; runs that finish keep their u_k."""
+    _TRACES["iteration"] += 1
+    u_next, stats, q_traj = _make_trial(st)(robot, estimate, p, u, active, record)
+    n = st.n
+    full = stats.j_star == st.N + 1
+    goal = active & full & ~stats.diverged
+    for i in range(n):
+        goal = goal & (stats.max_abs_error[i] < p.mu)
+    keep = goal | stats.diverged | ~active | last  # the feed-forward of the last trial
+    u_out = tuple(jnp.where(keep, u[i], u_next[i]) for i in range(n))
+    return u_out, stats, goal, q_traj
+
+
+@dataclasses.dataclass(frozen=True)
+class IlcResult:
+    """Results of a batch of ILC runs as NumPy arrays (B runs, K trials at most, n joints).
+
+    Per-iteration arrays have K = the largest number of trials any run made; entries
+    past a run's own ``trials`` are padding: NaN for floats, -1 for integers, False
+    for flags. ``iterations[b]`` is the index k of run b's last trial: the trial that
+    met the goal when ``converged[b]``.
+    """
+
+    algorithm: tuple  # (B,) str
+    iterations: np.ndarray  # (B,) int
+    trials: np.ndarray  # (B,) int, = iterations + 1
+    converged: np.ndarray  # (B,) bool
+    diverged: np.ndarray  # (B,) bool
+    stop_time: np.ndarray  # (B, K) T_k [s]
+    cut: np.ndarray  # (B, K) bool, trial stopped by the constraint
+    stop_joint: np.ndarray  # (B, K) int, joint that cut the trial (0-based), -1 if none
+    max_abs_error: np.ndarray  # (B, K, n) max_j |e_i(t_j)| over the measured samples
+    error_norm_max: np.ndarray  # (B, K) max_j ||e(t_j)||_2 over the measured samples
+    u: np.ndarray  # (B, N+1, n) feed-forward of each run's last trial
+    q: np.ndarray  # (B, N+1, n) sampled positions of the last trial (frozen after j*)
+    t: np.ndarray  # (N+1,) sample times
+    gains: Gains  # (B, n, n) each
+    eps: np.ndarray  # (B,)
+    mu: np.ndarray  # (B,)
+    q_min: np.ndarray  # (B, n)
+    q_max: np.ndarray  # (B, n)
+    disturbance_scale: np.ndarray  # (B,)
+    dt: float  # effective sample step T / N
+    substeps: int
+    wall_time: float  # seconds spent in run_ilc
+
+    @property
+    def batch(self) -> int:
+        return len(self.algorithm)
+
+    @property
+    def cut_trials(self) -> np.ndarray:
+        """(B,) number of cut trials of each run."""
+        return self.cut.sum(axis=1)
+
+    @property
+    def final_max_abs_error(self) -> np.ndarray:
+        """(B, n) max |e_i| of each run's last trial."""
+        return self.max_abs_error[np.arange(self.batch), self.iterations]
+
+    def table(self) -> list:
+        """One dict per run with plain Python values (for printing or a DataFrame)."""
+        rows = []
+        for b in range(self.batch):
+            rows.append(dict(
+                run=b, algorithm=self.algorithm[b], converged=bool(self.converged[b]),
+                diverged=bool(self.diverged[b]), iterations=int(self.iterations[b]),
+                cut_trials=int(self.cut_trials[b]),
+                final_max_abs_error=[float(x) for x in self.final_max_abs_error[b]],
+            ))
+        return rows
+
+
+def _per_run(value, B: int, name: str, shape=()) -> np.ndarray:
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape == shape:
+        return np.broadcast_to(a, (B,) + shape).copy()
+    if a.shape == (B,) + shape:
+        return a
+    raise ValueError(f"{name}: expected shape {shape} or {(B,) + shape}, got {a.shape}")
+
+
+def _batch_size(*sizes) -> int:
+    sizes = {s for s in sizes if s != 1}
+    if len(sizes) > 1:
+        raise ValueError(f"batch sizes do not match: {sorted(sizes)} (batched arguments need one length B)")
+    return sizes.pop() if sizes else 1
+
+
+def _leading(value, unbatched_ndim: int) -> int:
+    a = np.asarray(value)
+    return a.shape[0] if a.ndim > unbatched_ndim else 1
+
+
+def _same_kinematics(robot: Robot, estimate: Robot) -> bool:
+    return all(
+        np.array_equal(np.asarray(getattr(robot, f)), np.asarray(getattr(estimate, f)))
+        for f in ("axes", "links", "coms")
+    )
+
+
+def _nested(m: np.ndarray) -> tuple:
+    """(B, n, n) -> n x n nested tuple of (B,) arrays."""
+    return tuple(tuple(jnp.asarray(m[:, i, j]) for j in range(m.shape[2])) for i in range(m.shape[1]))
+
+
+def run_ilc(
+    robot: Robot,
+    estimate: Robot,
+    gains: Gains,
+    algorithm: str | Sequence[str],
+    *,
+    dt: float = 1e-3,
+    substeps: int = 1,
+    max_iterations: int = 100,
+    eps=0.3,
+    mu=0.005,
+    bounds=None,
+    disturbance_scale=1.0,
+    T: float = 2.0 * math.pi,
+    divergence_guard=1e4,
+    progress: Callable | None = None,
+    reference: Callable = paper_desired,
+    disturbance: Callable = paper_disturbance,
+) -> IlcResult:
+    """Run a batch of ILC runs (BEA, CO or unconstrained) until each meets the goal.
+
+    Args:
+      robot: the true robot (A, n).
+      estimate: the estimated robot (Ahat: the feedback (3.1) and L of (3.2)).
+      gains: :class:`Gains`; any field may carry a leading batch axis.
+      algorithm: "bea", "co" or "ilc", or a sequence of them (one per run).
+      dt: sample step; N = round(T / dt), the effective step is T / N.
+      substeps: RK4 steps per sample interval.
+      max_iterations: the most trials per run.
+      eps: BEA radius, scalar or (B,).
+      mu: accuracy goal on max_j |e_i(t_j)|, scalar or (B,).
+      bounds: CO box (Q_min, Q_max), each (n,) or (B, n); default SPEC's box for
+        each run's eps.
+      disturbance_scale: factor on eta of (3.7), scalar or (B,).
+      T: trial duration [s].
+      divergence_guard: a run whose |q_i| or |q'_i| exceeds this (or turns
+        non-finite) is stopped and reported diverged.
+      progress: optional ``callback(k, info)`` after every iteration, with ``info`` a
+        dict of plain values (``finished``, ``total``, ``worst_error``).
+      reference, disturbance: functions of time returning (q_d, q'_d, q''_d) and eta,
+        each of shape (..., n).
+
+    Returns:
+      :class:`IlcResult`.
+    """
+    import time
+
+    start = time.perf_counter()
+    validate_robot(robot, "robot")
+    validate_robot(estimate, "estimate")
+    n = robot.n
+    if estimate.n != n:
+        raise ValueError(f"estimate: has {estimate.n} joints, robot has {n}")
+    algos = [algorithm] if isinstance(algorithm, str) else list(algorithm)
+    for a in algos:
+        if a not in ALGORITHMS:
+            raise ValueError(f"algorithm: unknown name {a!r}; expected one of {list(ALGORITHMS)}")
+    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
+    if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
+        raise ValueError(f"max_iterations: must be an integer >= 1, got {max_iterations!r}")
+    if not (np.isfinite(dt) and 0 < dt <= T):
+        raise ValueError(f"dt: must be in (0, T={T:g}], got {dt!r}")
+
+    mats = _gain_matrices(gains, n)
+    B = _batch_size(
+        *(m.shape[0] for m in mats), len(algos),
+        _leading(eps, 0), _leading(mu, 0), _leading(disturbance_scale, 0),
+        *([] if bounds is None else [_leading(bounds[0], 1), _leading(bounds[1], 1)]),
+    )
+    mats = [np.broadcast_to(m, (B, n, n)).copy() for m in mats]
+    if len(algos) == 1:
+        algos = algos * B
+    eps_b = _per_run(eps, B, "eps")
+    mu_b = _per_run(mu, B, "mu")
+    scale_b = _per_run(disturbance_scale, B, "disturbance_scale")
+    guard_b = _per_run(divergence_guard, B, "divergence_guard")
+    if bounds is None:
+        boxes = [default_bounds(e, T) for e in eps_b]
+        q_min = np.stack([b[0] for b in boxes])
+        q_max = np.stack([b[1] for b in boxes])
+    else:
+        q_min = _per_run(bounds[0], B, "bounds.q_min", (n,))
+        q_max = _per_run(bounds[1], B, "bounds.q_max", (n,))
+
+    N = int(round(T / dt))
+    st = _Static(
+        n=n, N=N, dt_eff=T / N, substeps=int(substeps),
+        shared_kinematics=_same_kinematics(robot, estimate),
+        reference=reference, disturbance=disturbance,
+    )
+    p = _Params(
+        Kp=_nested(mats[0]), Kv=_nested(mats[1]), Lp=_nested(mats[2]), Lv=_nested(mats[3]),
+        algorithm=jnp.asarray([ALGORITHMS.index(a) for a in algos], jnp.int32),
+        eps=jnp.asarray(eps_b), mu=jnp.asarray(mu_b),
+        q_min=tuple(jnp.asarray(q_min[:, i]) for i in range(n)),
+        q_max=tuple(jnp.asarray(q_max[:, i]) for i in range(n)),
+        disturbance_scale=jnp.asarray(scale_b), guard=jnp.asarray(guard_b),
+    )
+    robot_j = jax.tree_util.tree_map(jnp.asarray, robot)
+    estimate_j = jax.tree_util.tree_map(jnp.asarray, estimate)
+
+    K = int(max_iterations)
+    stop_time = np.full((B, K), np.nan)
+    cut = np.zeros((B, K), bool)
+    stop_joint = np.full((B, K), -1, np.int64)
+    max_abs = np.full((B, K, n), np.nan)
+    norm_max = np.full((B, K), np.nan)
+    iterations = np.full((B,), -1, np.int64)
+    converged = np.zeros((B,), bool)
+    diverged = np.zeros((B,), bool)
+
+    u = tuple(jnp.zeros((N + 1, B)) for _ in range(n))  # (3.4): u_0 = 0
+    active = np.ones((B,), bool)
+    for k in range(K):
+        last = k == K - 1
+        u, stats, goal, _ = _iteration(st, robot_j, estimate_j, p, u, jnp.asarray(active), last)
+        j_star = np.asarray(stats.j_star)
+        idx = np.flatnonzero(active)
+        stop_time[idx, k] = np.where(j_star[idx] <= N, j_star[idx] * st.dt_eff, T)
+        div = np.asarray(stats.diverged)
+        cut[idx, k] = (j_star[idx] <= N) & ~div[idx]
+        stop_joint[idx, k] = np.asarray(stats.stop_joint)[idx]
+        max_abs[idx, k] = np.asarray(stats.max_abs_error).T[idx]
+        norm_max[idx, k] = np.asarray(stats.error_norm_max)[idx]
+        goal = np.asarray(goal)
+        iterations[idx] = k
+        converged |= goal
+        diverged |= div & active
+        active = active & ~goal & ~div
+        if progress is not None:
+            progress(k, dict(finished=int(B - active.sum()), total=B,
+                             worst_error=float(np.nanmax(norm_max[:, k])) if idx.size else 0.0))
+        if not active.any():
+            break
+    K_run = int(iterations.max()) + 1
+
+    # The trajectory of each run's last trial: rerun it once with its final u.
+    everyone = jnp.ones((B,), bool)
+    u_copy = tuple(jnp.array(x) for x in u)
+    _, _, _, q_traj = _iteration(st, robot_j, estimate_j, p, u_copy, everyone, True, record=True)
+
+    return IlcResult(
+        algorithm=tuple(algos),
+        iterations=iterations, trials=iterations + 1,
+        converged=converged, diverged=diverged,
+        stop_time=stop_time[:, :K_run], cut=cut[:, :K_run], stop_joint=stop_joint[:, :K_run],
+        max_abs_error=max_abs[:, :K_run], error_norm_max=norm_max[:, :K_run],
+        u=np.stack([np.asarray(x) for x in u], axis=-1).transpose(1, 0, 2),
+        q=np.stack([np.asarray(x) for x in q_traj], axis=-1).transpose(1, 0, 2),
+        t=np.arange(N + 1) * st.dt_eff,
+        gains=Gains(*mats), eps=eps_b, mu=mu_b, q_min=q_min, q_max=q_max,
+        disturbance_scale=scale_b, dt=st.dt_eff, substeps=int(substeps),
+        wall_time=time.perf_counter() - start,
+    )
