@@ -1,10 +1,16 @@
-"""Small fixed-size linear algebra on tuples of arrays.
+"""Small fixed-size linear algebra on tuples of scalars, with structural zeros folded.
 
-A vector is a tuple of 3 arrays and a matrix a tuple of row tuples; every entry is
-an array of any (broadcastable) batch shape. Writing the chain's algebra this way
-keeps the batch axis on every array and turns each dynamics evaluation into pure
-elementwise arithmetic, which XLA fuses into a single loop over the batch (no
-tiny 3x3 matmuls, no gathers, no stacking inside the hot path).
+A vector is a tuple of 3 entries and a matrix a tuple of row tuples; every entry is
+either a Python float (a compile-time constant, e.g. a robot parameter) or an array
+of any (broadcastable) batch shape. Two consequences:
+
+* The batch axis stays on every array, so each dynamics evaluation is plain
+  elementwise arithmetic that XLA fuses into one loop over the batch (no tiny 3x3
+  matmuls, no gathers, no stacking in the hot path).
+* Arithmetic with constant 0 and 1 is folded while tracing (``mul(0.0, x) -> 0.0``):
+  XLA cannot drop ``0 * x`` for floats (NaN semantics), but a robot whose axes are
+  coordinate axes, whose links are axis-aligned and whose inertias are diagonal
+  then costs a fraction of the generic arithmetic, and compiles much faster.
 """
 
 from __future__ import annotations
@@ -13,81 +19,127 @@ from typing import Sequence, Tuple
 
 import jax.numpy as jnp
 
-Vec = Tuple  # (x, y, z), each an array
+Vec = Tuple  # (x, y, z)
 Mat = Tuple  # ((a00, a01, a02), (a10, ...), ...)
 
 
-def vec(a, axis_index=None) -> Vec:
-    """Split the last axis (length 3) of ``a`` into a tuple of arrays."""
-    return (a[..., 0], a[..., 1], a[..., 2])
+def is_const(x) -> bool:
+    """A Python (or NumPy) scalar known while tracing."""
+    return isinstance(x, (float, int))
 
 
-def add(a: Vec, b: Vec) -> Vec:
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+def mul(a, b):
+    if is_const(a):
+        if a == 0.0:
+            return 0.0
+        if a == 1.0:
+            return b
+        if a == -1.0:
+            return neg(b)
+    if is_const(b):
+        if b == 0.0:
+            return 0.0
+        if b == 1.0:
+            return a
+        if b == -1.0:
+            return neg(a)
+    return a * b
 
 
-def sub(a: Vec, b: Vec) -> Vec:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+def add(a, b):
+    if is_const(a) and a == 0.0:
+        return b
+    if is_const(b) and b == 0.0:
+        return a
+    return a + b
+
+
+def sub(a, b):
+    if is_const(b) and b == 0.0:
+        return a
+    if is_const(a) and a == 0.0:
+        return neg(b)
+    return a - b
+
+
+def neg(a):
+    return -a if not (is_const(a) and a == 0.0) else 0.0
+
+
+def total(terms) -> object:
+    """Sum with folding of zeros."""
+    acc = 0.0
+    for term in terms:
+        acc = add(acc, term)
+    return acc
+
+
+def vadd(a: Vec, b: Vec) -> Vec:
+    return tuple(add(x, y) for x, y in zip(a, b))
+
+
+def vsub(a: Vec, b: Vec) -> Vec:
+    return tuple(sub(x, y) for x, y in zip(a, b))
 
 
 def scale(s, a: Vec) -> Vec:
-    return (s * a[0], s * a[1], s * a[2])
+    return tuple(mul(s, x) for x in a)
 
 
 def dot(a: Vec, b: Vec):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    return total(mul(x, y) for x, y in zip(a, b))
 
 
 def cross(a: Vec, b: Vec) -> Vec:
     return (
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
+        sub(mul(a[1], b[2]), mul(a[2], b[1])),
+        sub(mul(a[2], b[0]), mul(a[0], b[2])),
+        sub(mul(a[0], b[1]), mul(a[1], b[0])),
     )
 
 
-def matvec(m: Mat, v: Vec) -> Vec:
-    return tuple(row[0] * v[0] + row[1] * v[1] + row[2] * v[2] for row in m)
+def matvec(m: Mat, v: Sequence) -> tuple:
+    return tuple(dot(row, v) for row in m)
 
 
-def matTvec(m: Mat, v: Vec) -> Vec:
-    return tuple(m[0][j] * v[0] + m[1][j] * v[1] + m[2][j] * v[2] for j in range(3))
+def matTvec(m: Mat, v: Sequence) -> tuple:
+    return tuple(total(mul(m[i][j], v[i]) for i in range(len(v))) for j in range(len(m[0])))
 
 
 def matmul(a: Mat, b: Mat) -> Mat:
     return tuple(
-        tuple(a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j] for j in range(3))
-        for i in range(3)
+        tuple(total(mul(a[i][k], b[k][j]) for k in range(len(b))) for j in range(len(b[0])))
+        for i in range(len(a))
     )
 
 
 def rodrigues(e: Vec, c, s) -> Mat:
     """Rot(e, q) = cos q I + sin q [e]x + (1 - cos q) e e^T for a unit axis e."""
-    k = 1.0 - c
+    k = sub(1.0, c)
     ex, ey, ez = e
     return (
-        (c + k * ex * ex, k * ex * ey - s * ez, k * ex * ez + s * ey),
-        (k * ey * ex + s * ez, c + k * ey * ey, k * ey * ez - s * ex),
-        (k * ez * ex - s * ey, k * ez * ey + s * ex, c + k * ez * ez),
+        (add(c, mul(k, mul(ex, ex))), sub(mul(k, mul(ex, ey)), mul(s, ez)), add(mul(k, mul(ex, ez)), mul(s, ey))),
+        (add(mul(k, mul(ey, ex)), mul(s, ez)), add(c, mul(k, mul(ey, ey))), sub(mul(k, mul(ey, ez)), mul(s, ex))),
+        (sub(mul(k, mul(ez, ex)), mul(s, ey)), add(mul(k, mul(ez, ey)), mul(s, ex)), add(c, mul(k, mul(ez, ez)))),
     )
 
 
 def stack_vector(entries: Sequence) -> jnp.ndarray:
-    """(n entries of shape S) -> array of shape S + (n,)."""
-    return jnp.stack(jnp.broadcast_arrays(*entries), axis=-1)
+    """(n entries of shape S, or constants) -> float array of shape S + (n,)."""
+    arrays = [jnp.asarray(x, dtype=jnp.result_type(float)) for x in entries]
+    return jnp.stack(jnp.broadcast_arrays(*arrays), axis=-1)
 
 
 def stack_matrix(rows: Sequence[Sequence]) -> jnp.ndarray:
     """n x n nested entries of shape S -> array of shape S + (n, n)."""
-    return jnp.stack([stack_vector(row) for row in rows], axis=-2)
+    flat = [x for row in rows for x in row]
+    arrays = jnp.broadcast_arrays(*[jnp.asarray(x, dtype=jnp.result_type(float)) for x in flat])
+    n = len(rows)
+    return jnp.stack([jnp.stack(arrays[i * n:(i + 1) * n], axis=-1) for i in range(n)], axis=-2)
 
 
 def unstack_vector(a, n: int) -> list:
     return [a[..., i] for i in range(n)]
-
-
-def unstack_matrix(a, n: int) -> list:
-    return [[a[..., i, j] for j in range(n)] for i in range(n)]
 
 
 def cholesky_solve(A: Sequence[Sequence], b: Sequence) -> list:
@@ -97,29 +149,29 @@ def cholesky_solve(A: Sequence[Sequence], b: Sequence) -> list:
     lower triangle of A is read. One square root and one division per row.
     """
     n = len(b)
-    L = [[None] * n for _ in range(n)]
+    L = [[0.0] * n for _ in range(n)]
     inv_diag = [None] * n
     for i in range(n):
         for j in range(i + 1):
             acc = A[i][j]
             for k in range(j):
-                acc = acc - L[i][k] * L[j][k]
+                acc = sub(acc, mul(L[i][k], L[j][k]))
             if i == j:
                 d = jnp.sqrt(acc)
                 L[i][i] = d
                 inv_diag[i] = 1.0 / d
             else:
-                L[i][j] = acc * inv_diag[j]
+                L[i][j] = mul(acc, inv_diag[j])
     y = [None] * n
     for i in range(n):
         acc = b[i]
         for k in range(i):
-            acc = acc - L[i][k] * y[k]
-        y[i] = acc * inv_diag[i]
+            acc = sub(acc, mul(L[i][k], y[k]))
+        y[i] = mul(acc, inv_diag[i])
     x = [None] * n
     for i in reversed(range(n)):
         acc = y[i]
         for k in range(i + 1, n):
-            acc = acc - L[k][i] * x[k]
-        x[i] = acc * inv_diag[i]
+            acc = sub(acc, mul(L[k][i], x[k]))
+        x[i] = mul(acc, inv_diag[i])
     return x

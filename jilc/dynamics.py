@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import _linalg as la
 from .robot import Robot
@@ -42,34 +43,40 @@ class _Link(NamedTuple):
     s: la.Vec  # world vector R_i c_i, joint i -> centre of mass i
 
 
+def _param(field, *idx):
+    """One robot parameter: a Python float when the robot is concrete and unbatched
+    (so that structural zeros fold while tracing), else an array of the batch shape."""
+    if isinstance(field, np.ndarray) and field.ndim == len(idx):
+        return float(field[idx])
+    return field[(Ellipsis,) + idx]
+
+
+def _pvec(field, i):
+    return tuple(_param(field, i, k) for k in range(3))
+
+
+_I3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
 def _kinematics(robot: Robot, q: list) -> list:
     """Forward kinematics by Rodrigues' formula (SPEC section 1)."""
-    n = len(q)
-    one = jnp.ones_like(q[0])
-    zero = jnp.zeros_like(q[0])
-    R = ((one, zero, zero), (zero, one, zero), (zero, zero, one))
-    p = (zero, zero, zero)
+    R, p = _I3, (0.0, 0.0, 0.0)
     links = []
-    for i in range(n):
-        e = la.vec(robot.axes[..., i, :])
+    for i in range(len(q)):
+        e = _pvec(robot.axes, i)
         z = la.matvec(R, e)
         R = la.matmul(R, la.rodrigues(e, jnp.cos(q[i]), jnp.sin(q[i])))
-        r = la.matvec(R, la.vec(robot.links[..., i, :]))
-        s = la.matvec(R, la.vec(robot.coms[..., i, :]))
+        r = la.matvec(R, _pvec(robot.links, i))
+        s = la.matvec(R, _pvec(robot.coms, i))
         links.append(_Link(R, z, p, r, s))
-        p = la.add(p, r)
+        p = la.vadd(p, r)
     return links
 
 
 def _inertia_world(robot: Robot, i: int, R: la.Mat, v: la.Vec) -> la.Vec:
     """R_i I_i R_i^T v: link i's COM inertia in world axes times v."""
-    I = robot.inertias[..., i, :, :]
-    body = la.matTvec(R, v)
-    Ib = tuple(
-        I[..., k, 0] * body[0] + I[..., k, 1] * body[1] + I[..., k, 2] * body[2]
-        for k in range(3)
-    )
-    return la.matvec(R, Ib)
+    I = tuple(tuple(_param(robot.inertias, i, k, m) for m in range(3)) for k in range(3))
+    return la.matvec(R, la.matvec(I, la.matTvec(R, v)))
 
 
 def _mass_matrix(robot: Robot, links: list) -> list:
@@ -77,13 +84,14 @@ def _mass_matrix(robot: Robot, links: list) -> list:
     n = len(links)
     A = [[0.0] * n for _ in range(n)]
     for i in range(n):
-        com = la.add(links[i].p, links[i].s)
-        m = robot.masses[..., i]
-        Jv = [la.cross(links[j].z, la.sub(com, links[j].p)) for j in range(i + 1)]
+        com = la.vadd(links[i].p, links[i].s)
+        m = _param(robot.masses, i)
+        Jv = [la.cross(links[j].z, la.vsub(com, links[j].p)) for j in range(i + 1)]
         IJw = [_inertia_world(robot, i, links[i].R, links[j].z) for j in range(i + 1)]
         for j in range(i + 1):
             for k in range(j + 1):
-                A[j][k] = A[j][k] + m * la.dot(Jv[j], Jv[k]) + la.dot(links[j].z, IJw[k])
+                term = la.add(la.mul(m, la.dot(Jv[j], Jv[k])), la.dot(links[j].z, IJw[k]))
+                A[j][k] = la.add(A[j][k], term)
     for j in range(n):
         for k in range(j + 1, n):
             A[j][k] = A[k][j]
@@ -98,42 +106,34 @@ def _rnea(robot: Robot, links: list, qd, qdd, gravity: bool) -> list:
     acceleration -g. ``qd`` or ``qdd`` may be None (zero).
     """
     n = len(links)
-    zero = jnp.zeros_like(links[0].p[0])
-    w = (zero, zero, zero)
-    wd = (zero, zero, zero)
-    if gravity:
-        g = la.vec(robot.gravity)
-        a = (-g[0] + zero, -g[1] + zero, -g[2] + zero)
-    else:
-        a = (zero, zero, zero)
+    w = wd = (0.0, 0.0, 0.0)
+    a = la.scale(-1.0, tuple(_param(robot.gravity, k) for k in range(3))) if gravity else w
     forces = []
     for i in range(n):
         link = links[i]
         w_prev = w
         if qd is not None:
-            w = la.add(w, la.scale(qd[i], link.z))
-            wd = la.add(wd, la.scale(qd[i], la.cross(w_prev, link.z)))
+            w = la.vadd(w, la.scale(qd[i], link.z))
+            wd = la.vadd(wd, la.scale(qd[i], la.cross(w_prev, link.z)))
         if qdd is not None:
-            wd = la.add(wd, la.scale(qdd[i], link.z))
+            wd = la.vadd(wd, la.scale(qdd[i], link.z))
         # acceleration of the COM, then of the next joint
-        ac = la.add(a, la.add(la.cross(wd, link.s), la.cross(w, la.cross(w, link.s))))
-        a = la.add(a, la.add(la.cross(wd, link.r), la.cross(w, la.cross(w, link.r))))
-        m = robot.masses[..., i]
-        f = la.scale(m, ac)  # net force on link i
+        ac = la.vadd(a, la.vadd(la.cross(wd, link.s), la.cross(w, la.cross(w, link.s))))
+        a = la.vadd(a, la.vadd(la.cross(wd, link.r), la.cross(w, la.cross(w, link.r))))
+        f = la.scale(_param(robot.masses, i), ac)  # net force on link i
         Iwd = _inertia_world(robot, i, link.R, wd)
         Iw = _inertia_world(robot, i, link.R, w)
-        nc = la.add(Iwd, la.cross(w, Iw))  # net moment about the COM
+        nc = la.vadd(Iwd, la.cross(w, Iw))  # net moment about the COM
         forces.append((f, nc))
     tau = [None] * n
-    f_next = (zero, zero, zero)
-    n_next = (zero, zero, zero)
+    f_next = n_next = (0.0, 0.0, 0.0)
     for i in reversed(range(n)):
         link = links[i]
         f, nc = forces[i]
-        f_joint = la.add(f, f_next)
+        f_joint = la.vadd(f, f_next)
         # moment about joint i: own + child's, moved from joint i+1 to joint i
-        n_joint = la.add(
-            la.add(nc, la.cross(link.s, f)), la.add(n_next, la.cross(link.r, f_next))
+        n_joint = la.vadd(
+            la.vadd(nc, la.cross(link.s, f)), la.vadd(n_next, la.cross(link.r, f_next))
         )
         tau[i] = la.dot(link.z, n_joint)
         f_next, n_next = f_joint, n_joint
@@ -142,13 +142,26 @@ def _rnea(robot: Robot, links: list, qd, qdd, gravity: bool) -> list:
 
 def _friction(robot: Robot, qd: list) -> list:
     return [
-        robot.viscous[..., i] * qd[i] + robot.coulomb[..., i] * jnp.sign(qd[i])
+        la.add(
+            la.mul(_param(robot.viscous, i), qd[i]),
+            la.mul(_param(robot.coulomb, i), jnp.sign(qd[i])),
+        )
         for i in range(len(qd))
     ]
 
 
 def _as_list(x, n):
     return la.unstack_vector(jnp.asarray(x), n)
+
+
+def _batch_shape(*xs) -> tuple:
+    return jnp.broadcast_shapes(*(jnp.shape(x)[:-1] for x in xs))
+
+
+def _vector(entries, shape):
+    """Stack entries (arrays or folded constants) to shape + (n,)."""
+    out = la.stack_vector(entries)
+    return jnp.broadcast_to(out, shape + out.shape[-1:])
 
 
 def mass_matrix(robot: Robot, q) -> jax.Array:
@@ -163,7 +176,8 @@ def mass_matrix(robot: Robot, q) -> jax.Array:
     """
     n = robot.n
     links = _kinematics(robot, _as_list(q, n))
-    return la.stack_matrix(_mass_matrix(robot, links))
+    out = la.stack_matrix(_mass_matrix(robot, links))
+    return jnp.broadcast_to(out, _batch_shape(q) + out.shape[-2:])
 
 
 def inverse_dynamics(robot: Robot, q, qd, qdd) -> jax.Array:
@@ -179,7 +193,8 @@ def inverse_dynamics(robot: Robot, q, qd, qdd) -> jax.Array:
     qd_l = _as_list(qd, n)
     links = _kinematics(robot, _as_list(q, n))
     tau = _rnea(robot, links, qd_l, _as_list(qdd, n), gravity=True)
-    return la.stack_vector([t + f for t, f in zip(tau, _friction(robot, qd_l))])
+    tau = [la.add(t, f) for t, f in zip(tau, _friction(robot, qd_l))]
+    return _vector(tau, _batch_shape(q, qd, qdd))
 
 
 def bias_forces(robot: Robot, q, qd) -> jax.Array:
@@ -195,14 +210,15 @@ def bias_forces(robot: Robot, q, qd) -> jax.Array:
     qd_l = _as_list(qd, n)
     links = _kinematics(robot, _as_list(q, n))
     tau = _rnea(robot, links, qd_l, None, gravity=True)
-    return la.stack_vector([t + f for t, f in zip(tau, _friction(robot, qd_l))])
+    tau = [la.add(t, f) for t, f in zip(tau, _friction(robot, qd_l))]
+    return _vector(tau, _batch_shape(q, qd))
 
 
 def gravity_forces(robot: Robot, q) -> jax.Array:
     """Generalised gravity forces g(q) = n(q, 0) without friction, (..., n)."""
     n = robot.n
     links = _kinematics(robot, _as_list(q, n))
-    return la.stack_vector(_rnea(robot, links, None, None, gravity=True))
+    return _vector(_rnea(robot, links, None, None, gravity=True), _batch_shape(q))
 
 
 def _forward_dynamics(robot: Robot, q: list, qd: list, tau: list) -> list:
@@ -210,7 +226,7 @@ def _forward_dynamics(robot: Robot, q: list, qd: list, tau: list) -> list:
     links = _kinematics(robot, q)
     bias = _rnea(robot, links, qd, None, gravity=True)
     fric = _friction(robot, qd)
-    rhs = [t - b - f for t, b, f in zip(tau, bias, fric)]
+    rhs = [la.sub(la.sub(t, b), f) for t, b, f in zip(tau, bias, fric)]
     return la.cholesky_solve(_mass_matrix(robot, links), rhs)
 
 
@@ -225,7 +241,7 @@ def forward_dynamics(robot: Robot, q, qd, tau) -> jax.Array:
     """
     n = robot.n
     qdd = _forward_dynamics(robot, _as_list(q, n), _as_list(qd, n), _as_list(tau, n))
-    return la.stack_vector(qdd)
+    return _vector(qdd, _batch_shape(q, qd, tau))
 
 
 def christoffel_symbols(robot: Robot, q) -> jax.Array:

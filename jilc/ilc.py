@@ -148,6 +148,20 @@ class _TrialStats(NamedTuple):
     diverged: jax.Array  # (B,) bool
 
 
+class _Frozen:
+    """A robot as a hashable compile-time constant (its parameters fold into the code)."""
+
+    def __init__(self, robot: Robot):
+        self.robot = Robot(*[np.asarray(x, dtype=np.float64) for x in robot])
+        self._key = tuple((x.shape, x.tobytes()) for x in self.robot)
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Frozen) and self._key == other._key
+
+
 @dataclasses.dataclass(frozen=True)
 class _Static:
     """What fixes shapes and code: Python values, hashed into the jit cache key."""
@@ -157,12 +171,18 @@ class _Static:
     dt_eff: float
     substeps: int
     shared_kinematics: bool
+    diagonal_gains: bool  # every gain matrix of every run is diagonal
+    robot: _Frozen
+    estimate: _Frozen
     reference: Callable
     disturbance: Callable
 
 
-def _mat(M, x):
-    return [sum(M[i][k] * x[k] for k in range(len(x))) for i in range(len(M))]
+def _mat(M, x, diagonal: bool = False):
+    """M x for nested M; ``diagonal`` reads only M's diagonal (structurally diagonal gains)."""
+    if diagonal:
+        return [la.mul(M[i][i], x[i]) for i in range(len(x))]
+    return [la.total(la.mul(M[i][k], x[k]) for k in range(len(x))) for i in range(len(M))]
 
 
 def _make_trial(st: _Static):
@@ -175,7 +195,9 @@ def _make_trial(st: _Static):
         return ([q_d[..., i] for i in range(n)], [qd_d[..., i] for i in range(n)],
                 [qdd_d[..., i] for i in range(n)], [eta[..., i] for i in range(n)])
 
-    def acceleration(robot, estimate, p, u_j, t, q, qd):
+    robot, estimate = st.robot.robot, st.estimate.robot
+
+    def acceleration(p, u_j, t, q, qd):
         """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q)."""
         q_d, qd_d, qdd_d, eta = signals(t)
         links = dyn._kinematics(robot, q)
@@ -184,7 +206,7 @@ def _make_trial(st: _Static):
         Ahat = dyn._mass_matrix(estimate, links_hat)
         e = [q_d[i] - q[i] for i in range(n)]
         ed = [qd_d[i] - qd[i] for i in range(n)]
-        Kp_e, Kv_ed = _mat(p.Kp, e), _mat(p.Kv, ed)
+        Kp_e, Kv_ed = _mat(p.Kp, e, st.diagonal_gains), _mat(p.Kv, ed, st.diagonal_gains)
         fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
         bias = dyn._rnea(robot, links, qd, None, gravity=True)
         fric = dyn._friction(robot, qd)
@@ -192,26 +214,26 @@ def _make_trial(st: _Static):
         qdd = la.cholesky_solve(A, rhs)
         return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
 
-    def rk4(robot, estimate, p, u_j, t, q, qd, k1):
+    def rk4(p, u_j, t, q, qd, k1):
         """``substeps`` classic RK4 steps from t; ``k1`` is the first stage's q''."""
         for s in range(st.substeps):
             ts = t + s * h
-            a1 = k1 if s == 0 else acceleration(robot, estimate, p, u_j, ts, q, qd)[0]
+            a1 = k1 if s == 0 else acceleration(p, u_j, ts, q, qd)[0]
             v1 = qd
             q2 = [q[i] + 0.5 * h * v1[i] for i in range(n)]
             v2 = [qd[i] + 0.5 * h * a1[i] for i in range(n)]
-            a2 = acceleration(robot, estimate, p, u_j, ts + 0.5 * h, q2, v2)[0]
+            a2 = acceleration(p, u_j, ts + 0.5 * h, q2, v2)[0]
             q3 = [q[i] + 0.5 * h * v2[i] for i in range(n)]
             v3 = [qd[i] + 0.5 * h * a2[i] for i in range(n)]
-            a3 = acceleration(robot, estimate, p, u_j, ts + 0.5 * h, q3, v3)[0]
+            a3 = acceleration(p, u_j, ts + 0.5 * h, q3, v3)[0]
             q4 = [q[i] + h * v3[i] for i in range(n)]
             v4 = [qd[i] + h * a3[i] for i in range(n)]
-            a4 = acceleration(robot, estimate, p, u_j, ts + h, q4, v4)[0]
+            a4 = acceleration(p, u_j, ts + h, q4, v4)[0]
             q = [q[i] + (h / 6.0) * (v1[i] + 2.0 * (v2[i] + v3[i]) + v4[i]) for i in range(n)]
             qd = [qd[i] + (h / 6.0) * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(n)]
         return q, qd
 
-    def trial(robot, estimate, p: _Params, u, active, record: bool):
+    def trial(p: _Params, u, active, record: bool):
         """One trial k for every run; returns (u_{k+1}, stats[, q trajectory]).
 
         Args:
@@ -236,7 +258,7 @@ def _make_trial(st: _Static):
             u_j = list(u_j)
             t = j * st.dt_eff
             q, qd, alive = c["q"], c["qd"], c["alive"]
-            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(robot, estimate, p, u_j, t, q, qd)
+            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(p, u_j, t, q, qd)
 
             # Constraint check on the sampled state x_j (SPEC section 3).
             abs_e = [jnp.abs(ei) for ei in e]
@@ -271,12 +293,13 @@ def _make_trial(st: _Static):
             alive = alive & ~stopped
 
             # Learning update (3.2) with L = Ahat, only for samples j < j*.
-            learn = _mat(Ahat, [qdd_d[i] - qdd[i] + sum(p.Lv[i][k] * ed[k] for k in range(n))
-                                + sum(p.Lp[i][k] * e[k] for k in range(n)) for i in range(n)])
+            Lv_ed = _mat(p.Lv, ed, st.diagonal_gains)
+            Lp_e = _mat(p.Lp, e, st.diagonal_gains)
+            learn = _mat(Ahat, [qdd_d[i] - qdd[i] + Lv_ed[i] + Lp_e[i] for i in range(n)])
             u_next = tuple(jnp.where(alive, u_j[i] + learn[i], u_j[i]) for i in range(n))
 
             # Integrate to t_{j+1} (zero-order hold of u_k(t_j)); frozen after j*.
-            q_new, qd_new = rk4(robot, estimate, p, u_j, t, q, qd, qdd)
+            q_new, qd_new = rk4(p, u_j, t, q, qd, qdd)
             c = dict(
                 q=[jnp.where(alive, q_new[i], q[i]) for i in range(n)],
                 qd=[jnp.where(alive, qd_new[i], qd[i]) for i in range(n)],
@@ -307,10 +330,10 @@ def trace_count() -> int:
 
 
 @functools.partial(jax.jit, static_argnames=("st", "record"), donate_argnames=("u",))
-def _iteration(st: _Static, robot, estimate, p: _Params, u, active, last, record=False):
+def _iteration(st: _Static, p: _Params, u, active, last, record=False):
     """Trial k and update for the whole batch; runs that finish keep their u_k."""
     _TRACES["iteration"] += 1
-    u_next, stats, q_traj = _make_trial(st)(robot, estimate, p, u, active, record)
+    u_next, stats, q_traj = _make_trial(st)(p, u, active, record)
     n = st.n
     full = stats.j_star == st.N + 1
     goal = active & full & ~stats.diverged
@@ -503,6 +526,8 @@ def run_ilc(
     st = _Static(
         n=n, N=N, dt_eff=T / N, substeps=int(substeps),
         shared_kinematics=_same_kinematics(robot, estimate),
+        diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
+        robot=_Frozen(robot), estimate=_Frozen(estimate),
         reference=reference, disturbance=disturbance,
     )
     p = _Params(
@@ -513,8 +538,6 @@ def run_ilc(
         q_max=tuple(jnp.asarray(q_max[:, i]) for i in range(n)),
         disturbance_scale=jnp.asarray(scale_b), guard=jnp.asarray(guard_b),
     )
-    robot_j = jax.tree_util.tree_map(jnp.asarray, robot)
-    estimate_j = jax.tree_util.tree_map(jnp.asarray, estimate)
 
     K = int(max_iterations)
     stop_time = np.full((B, K), np.nan)
@@ -530,7 +553,7 @@ def run_ilc(
     active = np.ones((B,), bool)
     for k in range(K):
         last = k == K - 1
-        u, stats, goal, _ = _iteration(st, robot_j, estimate_j, p, u, jnp.asarray(active), last)
+        u, stats, goal, _ = _iteration(st, p, u, jnp.asarray(active), last)
         j_star = np.asarray(stats.j_star)
         idx = np.flatnonzero(active)
         stop_time[idx, k] = np.where(j_star[idx] <= N, j_star[idx] * st.dt_eff, T)
@@ -554,7 +577,7 @@ def run_ilc(
     # The trajectory of each run's last trial: rerun it once with its final u.
     everyone = jnp.ones((B,), bool)
     u_copy = tuple(jnp.array(x) for x in u)
-    _, _, _, q_traj = _iteration(st, robot_j, estimate_j, p, u_copy, everyone, True, record=True)
+    _, _, _, q_traj = _iteration(st, p, u_copy, everyone, True, record=True)
 
     return IlcResult(
         algorithm=tuple(algos),

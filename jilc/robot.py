@@ -54,9 +54,12 @@ PAPER_MASSES = (0.15, 0.5, 0.35)
 # Assumptions where the paper is silent (SPEC section 1 and 4); see README.
 DEFAULT_RADIUS = 0.02  # [m] radius of every homogeneous cylindrical link
 # The estimated robot (whose inertia matrix is Ahat) has the same geometry and
-# each link's mass (and so its inertia) scaled by these factors. The values are
-# chosen so that rho of condition (2.4) equals the paper's 0.9282 (eq. 3.5).
-DEFAULT_ESTIMATE_MASS_SCALE = (1.0, 1.0, 1.0)
+# each link's mass (and so its inertia) scaled by these factors. A common factor
+# s gives Ahat = s A, so I - Ahat A^-1 = (1 - s) I for every q and rho of (2.4) is
+# |1 - s|: s = 1.9282 (every mass over-estimated by 92.82 %) reproduces the
+# paper's rho = 0.9282 (eq. 3.5). Of the estimates with that rho it is the one
+# that matches the paper's gain set 1 best (BEA 18 vs 19, CO 12 vs 13 iterations).
+DEFAULT_ESTIMATE_MASS_SCALE = (1.9282, 1.9282, 1.9282)
 
 
 def cylinder_inertia(mass, link, radius) -> np.ndarray:
