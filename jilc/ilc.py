@@ -251,6 +251,7 @@ def _make_trial(st: _Static):
             max_abs=[jnp.zeros((B,)) for _ in range(n)],
             norm_max=jnp.zeros((B,)),
             diverged=jnp.zeros((B,), bool),
+            q_rec=q0,  # last measured sampled position (what the trajectory records)
         )
 
         def body(c, xs):
@@ -270,11 +271,14 @@ def _make_trial(st: _Static):
                 co_cut = co_cut | outside[i]
             cut = jnp.where(p.algorithm == _BEA, bea_cut, jnp.where(p.algorithm == _CO, co_cut, False))
             finite = jnp.isfinite(norm_e)
+            within = jnp.ones_like(alive)
             for i in range(n):
                 finite = finite & jnp.isfinite(qd[i]) & jnp.isfinite(qdd[i])
-                finite = finite & (jnp.abs(q[i]) <= p.guard) & (jnp.abs(qd[i]) <= p.guard)
-            diverged = alive & ~finite
+                within = within & (jnp.abs(q[i]) <= p.guard) & (jnp.abs(qd[i]) <= p.guard)
+            # A finite state that violates the constraint is a cut, whatever its size;
+            # a non-finite one, or one beyond the guard without a cut, is a divergence.
             cut = alive & cut & finite
+            diverged = alive & ~cut & ~(finite & within)
             # Stop cause: BEA -> joint of largest |e_i|; CO -> lowest-index joint outside.
             bea_joint = jnp.argmax(jnp.stack(abs_e), axis=0).astype(jnp.int32)
             co_joint = jnp.argmax(jnp.stack(outside), axis=0).astype(jnp.int32)
@@ -282,11 +286,12 @@ def _make_trial(st: _Static):
 
             # Error statistics over the measured samples 0..j* (the violating sample
             # is measured too, so a cut BEA trial reports ||e|| >= eps, as in Fig. 3).
-            measured = alive & finite
+            measured = alive & ~diverged
             max_abs = [jnp.where(measured, jnp.maximum(c["max_abs"][i], abs_e[i]), c["max_abs"][i])
                        for i in range(n)]
             norm_max = jnp.where(measured, jnp.maximum(c["norm_max"], norm_e), c["norm_max"])
 
+            q_rec = [jnp.where(measured, q[i], c["q_rec"][i]) for i in range(n)]
             stopped = cut | diverged
             j_star = jnp.where(stopped, j, c["j_star"])
             stop_joint = jnp.where(cut, joint, c["stop_joint"])
@@ -305,8 +310,9 @@ def _make_trial(st: _Static):
                 qd=[jnp.where(alive, qd_new[i], qd[i]) for i in range(n)],
                 alive=alive, j_star=j_star, stop_joint=stop_joint,
                 max_abs=max_abs, norm_max=norm_max, diverged=c["diverged"] | diverged,
+                q_rec=q_rec,
             )
-            out = (u_next, tuple(q)) if record else (u_next, None)
+            out = (u_next, tuple(q_rec)) if record else (u_next, None)
             return c, out
 
         js = jnp.arange(st.N + 1, dtype=jnp.int32)

@@ -26,8 +26,9 @@ Choices where SPEC leaves room (documented again at the functions):
 * ``max_abs_error`` / ``error_norm_max`` are maxima over the measured samples
   0..j*, the violating sample included (all samples 0..N when the trial is not
   cut); after a divergence at j*, over the samples j < j* (sample 0 if j* = 0).
-* A sampled state that is non-finite or exceeds ``divergence_guard`` (in any
-  |q_i| or |q'_i|) ends the trial as *diverged* at that sample (checked before the
+* A sampled state that is non-finite, or that exceeds ``divergence_guard`` (in any
+  |q_i| or |q'_i|) without violating the constraint, ends the trial as *diverged*
+  at that sample (a finite violating state is a cut, whatever its size; the
   constraint); its numbers are those of the last finite sample, never NaN.
 """
 
@@ -450,7 +451,7 @@ def trial(
     with np.errstate(all="ignore"):
         for j in range(N + 1):
             finite = np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
-            if not finite or max(np.abs(q).max(), np.abs(qd).max()) > divergence_guard:
+            if not finite:
                 diverged, j_star = True, j
                 if j > 0:  # freeze at the last finite sample
                     Q[j], QD[j], E[j] = Q[j - 1], QD[j - 1], E[j - 1]
@@ -458,7 +459,8 @@ def trial(
             Q[j], QD[j] = q, qd
             e = qr[j] - q
             E[j] = e
-            # Constraint check on the sampled state x_j.
+            # Constraint check on the sampled state x_j (a finite violating state is
+            # a cut, whatever its size).
             if algorithm == "bea":
                 if np.linalg.norm(e) >= eps:
                     j_star, stop_joint = j, int(np.argmax(np.abs(e)))
@@ -468,6 +470,11 @@ def trial(
                 if np.any(out):
                     j_star, stop_joint = j, int(np.argmax(out))
                     break
+            # Divergence guard: a state beyond it that the constraint did not stop.
+            if max(np.abs(q).max(), np.abs(qd).max()) > divergence_guard:
+                diverged, j_star = True, j
+                Q[j], QD[j], E[j] = (Q[j - 1], QD[j - 1], E[j - 1]) if j > 0 else (Q[j], QD[j], E[j])
+                break
             # Learning law (3.2) at sample j. The acceleration at x_j under the
             # control applied at t_j is the first RK4 stage of the interval.
             qdd_j, Ahat = acceleration(

@@ -1,0 +1,206 @@
+"""The batched engine against hand-checkable cases, single runs and the NumPy reference."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jilc
+from jilc import ilc
+from jilc import numpy_ref as nr
+
+DT = 1e-2  # coarse grid: N = 628 samples, fast enough for CI
+N = int(round(2 * math.pi / DT))
+BATCH_RTOL = 1e-12  # vmapped batch vs a loop of single runs
+REF_RTOL = 1e-9  # JAX engine vs the plain NumPy reference
+
+ROBOT = jilc.paper_robot()
+ESTIMATE = jilc.paper_estimate()
+SET1 = jilc.paper_gains("set1")
+
+
+def _single(algorithm, gains=SET1, **kw):
+    kw.setdefault("dt", DT)
+    return jilc.run_ilc(ROBOT, ESTIMATE, gains, algorithm, **kw)
+
+
+# --- stop rules on hand-made cases ---------------------------------------------------
+
+
+def test_bea_eps_zero_cuts_at_sample_zero():
+    """||e(0)|| = 0 >= eps = 0: the trial stops at j* = 0, nothing is learned."""
+    res = _single("bea", eps=0.0, max_iterations=2)
+    assert res.stop_time[0, 0] == 0.0 and res.cut[0, 0]
+    np.testing.assert_array_equal(res.u, 0.0)  # u_1 = u_0 on every sample j >= j* = 0
+    np.testing.assert_array_equal(res.q, np.broadcast_to(res.q[:, :1], res.q.shape))
+
+
+def test_co_box_excluding_start_cuts_at_sample_zero_on_lowest_joint():
+    """q(0) = q_d(0) = (0, 2, 0.8): a box with Q_max = (1, 1.5, 0.5) has joints 2 and 3
+    outside at t = 0, so j* = 0 and the stop joint is the lowest index, 1 (0-based)."""
+    q_max = np.array([1.0, 1.5, 0.5])
+    res = _single("co", bounds=(-q_max - 5.0, q_max), max_iterations=1)
+    assert res.cut[0, 0] and res.stop_time[0, 0] == 0.0
+    assert res.stop_joint[0, 0] == 1
+
+
+def test_huge_eps_and_box_never_cut():
+    res = _single(["bea", "co"], eps=1e9, max_iterations=1)
+    assert not res.cut.any()
+    np.testing.assert_allclose(res.stop_time, 2 * math.pi)
+    np.testing.assert_array_equal(res.stop_joint, -1)
+
+
+@pytest.mark.parametrize("algorithm", ["bea", "co"])
+def test_push_at_known_sample_sets_j_star_and_freezes_learning(algorithm):
+    """A 1e3 N m feed-forward pulse on joint 3 at sample j0 throws the arm out of any
+    constraint by the next sample: j* = j0 + 1 and joint 3 is the cause."""
+    j0 = 50
+    n = 3
+    u = np.zeros((N + 1, n))
+    u[j0, 2] = 1e3
+    out = _trial_from(algorithm, u)
+    assert int(out["j_star"][0]) == j0 + 1
+    assert int(out["stop_joint"][0]) == 2
+    u_next = out["u_next"]
+    # u unchanged at and after j*, changed before it (learning only uses j < j*).
+    np.testing.assert_array_equal(u_next[j0 + 1:], u[j0 + 1:])
+    assert np.all(np.any(u_next[1:j0 + 1] != u[1:j0 + 1], axis=1))
+    # and the NumPy reference agrees on the stop and the update
+    ref = nr.trial(ROBOT, ESTIMATE, *SET1, u, dt_eff=2 * math.pi / N, N=N, algorithm=algorithm)
+    assert ref.j_star == j0 + 1 and ref.stop_joint == 2
+    np.testing.assert_allclose(u_next, ref.u_next, rtol=REF_RTOL, atol=REF_RTOL * np.abs(ref.u_next).max())
+
+
+def _trial_from(algorithm, u):
+    """One trial of the jitted engine from a given feed-forward (internal API)."""
+    import jax.numpy as jnp
+
+    res_p, st = _params_and_static([algorithm])
+    u_t = tuple(jnp.asarray(u[:, i:i + 1]) for i in range(3))
+    u_next, stats, goal, q = ilc._iteration(st, res_p, u_t, jnp.ones((1,), bool), False, record=True)
+    return dict(
+        j_star=np.asarray(stats.j_star), stop_joint=np.asarray(stats.stop_joint),
+        u_next=np.stack([np.asarray(x)[:, 0] for x in u_next], axis=-1),
+    )
+
+
+def _params_and_static(algorithms, gains=SET1, eps=0.3):
+    """Build the engine's internal parameters the way run_ilc does (for trial-level tests)."""
+    import jax.numpy as jnp
+
+    B = len(algorithms)
+    mats = [np.broadcast_to(m, (B, 3, 3)) for m in ilc._gain_matrices(gains, 3)]
+    q_min, q_max = jilc.default_bounds(eps)
+    p = ilc._Params(
+        *[ilc._nested(m) for m in mats],
+        algorithm=jnp.asarray([ilc.ALGORITHMS.index(a) for a in algorithms], jnp.int32),
+        eps=jnp.full((B,), eps), mu=jnp.full((B,), 0.005),
+        q_min=tuple(jnp.full((B,), x) for x in q_min), q_max=tuple(jnp.full((B,), x) for x in q_max),
+        disturbance_scale=jnp.ones((B,)), guard=jnp.full((B,), 1e4),
+    )
+    st = ilc._Static(
+        n=3, N=N, dt_eff=2 * math.pi / N, substeps=1, shared_kinematics=True, diagonal_gains=True,
+        robot=ilc._Frozen(ROBOT), estimate=ilc._Frozen(ESTIMATE),
+        reference=jilc.desired, disturbance=jilc.disturbance,
+    )
+    return p, st
+
+
+# --- JAX engine == NumPy reference --------------------------------------------------
+
+
+@pytest.mark.parametrize("algorithm", ["bea", "co", "ilc"])
+def test_first_three_iterations_match_numpy_reference(algorithm):
+    res = _single(algorithm, max_iterations=3, mu=1e-12)
+    ref = nr.run(ROBOT, ESTIMATE, *SET1, dt=DT, algorithm=algorithm, max_iterations=3, mu=1e-12)
+    assert res.trials[0] == 3
+    np.testing.assert_array_equal(np.round(res.stop_time[0] / res.dt).astype(int),
+                                  np.minimum(ref["j_star"], N))
+    np.testing.assert_array_equal(res.cut[0], ref["cut"])
+    np.testing.assert_array_equal(res.stop_joint[0], ref["stop_joint"])
+    np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=REF_RTOL)
+    np.testing.assert_allclose(res.error_norm_max[0], ref["error_norm_max"], rtol=REF_RTOL)
+    # u of the last (third) trial = u_2, after two learning updates
+    u_ref = ref["u_last"]
+    scale = np.abs(u_ref).max()
+    np.testing.assert_allclose(res.u[0], u_ref, rtol=0, atol=REF_RTOL * scale)
+
+
+# --- batch == loop of single runs -----------------------------------------------------
+
+
+def test_batch_equals_loop_of_single_runs():
+    sets = [jilc.paper_gains(s) for s in ("set1", "set2", "set3")]
+    gains = jilc.stack_gains([sets[0], sets[1], sets[2], sets[0], sets[2]])
+    algos = ["bea", "co", "bea", "ilc", "co"]
+    eps = np.array([0.3, 0.3, 0.25, 0.3, 0.35])
+    scale = np.array([1.0, 0.5, 1.0, 1.0, 0.0])
+    kw = dict(dt=DT, max_iterations=6)
+    batch = jilc.run_ilc(ROBOT, ESTIMATE, gains, algos, eps=eps, disturbance_scale=scale, **kw)
+    for b in range(len(algos)):
+        g = jilc.Gains(*[x[b] for x in gains])
+        one = jilc.run_ilc(ROBOT, ESTIMATE, g, algos[b], eps=eps[b], disturbance_scale=scale[b], **kw)
+        assert batch.iterations[b] == one.iterations[0]
+        assert batch.converged[b] == one.converged[0]
+        K = one.trials[0]
+        np.testing.assert_array_equal(batch.cut[b, :K], one.cut[0, :K])
+        np.testing.assert_array_equal(batch.stop_joint[b, :K], one.stop_joint[0, :K])
+        np.testing.assert_allclose(batch.stop_time[b, :K], one.stop_time[0, :K], rtol=BATCH_RTOL)
+        np.testing.assert_allclose(batch.max_abs_error[b, :K], one.max_abs_error[0, :K], rtol=BATCH_RTOL)
+        np.testing.assert_allclose(batch.u[b], one.u[0], rtol=BATCH_RTOL, atol=1e-12)
+        np.testing.assert_allclose(batch.q[b], one.q[0], rtol=BATCH_RTOL, atol=1e-12)
+
+
+# --- compilation ---------------------------------------------------------------------
+
+
+def test_no_recompilation_across_iterations_or_gain_changes():
+    _single(["bea", "co"], max_iterations=3)  # warm: compiles the step and the record pass
+    before = ilc.trace_count()
+    g = jilc.paper_gains("set2")
+    _single(["bea", "co"], gains=g, max_iterations=4, eps=0.25, mu=0.004, disturbance_scale=0.5)
+    assert ilc.trace_count() == before
+
+
+# --- divergence -----------------------------------------------------------------------
+
+
+def test_unconstrained_blow_up_is_reported_diverged_without_nans_elsewhere():
+    """Learning gains 100x too large make plain ILC blow up within two trials."""
+    bad = jilc.Gains(SET1.Kp, SET1.Kv, 1e4 * np.eye(3), 1e3 * np.eye(3))
+    gains = jilc.stack_gains([bad, SET1])
+    kw = dict(dt=DT, max_iterations=8, divergence_guard=1e3)
+    res = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["ilc", "co"], **kw)
+    assert res.diverged.tolist() == [True, False]
+    assert not res.converged[0] and res.iterations[0] < 7
+    k = res.iterations[0]
+    assert np.all(np.isfinite(res.max_abs_error[0, : k + 1]))
+    assert np.all(np.isfinite(res.u)) and np.all(np.isfinite(res.q))
+    # the CO run of the same batch is unaffected: the same as alone
+    alone = jilc.run_ilc(ROBOT, ESTIMATE, SET1, "co", **kw)
+    np.testing.assert_allclose(res.max_abs_error[1], alone.max_abs_error[0], rtol=BATCH_RTOL)
+    np.testing.assert_allclose(res.u[1], alone.u[0], rtol=BATCH_RTOL, atol=1e-12)
+
+
+# --- API ------------------------------------------------------------------------------
+
+
+def test_gains_shapes_and_paper_sets():
+    g3 = jilc.paper_gains("set3")
+    np.testing.assert_array_equal(np.diag(g3.Kp), [100, 120, 130])
+    np.testing.assert_array_equal(np.diag(g3.Lv), [15, 20, 45])
+    stacked = jilc.stack_gains([SET1, g3])
+    assert stacked.Kp.shape == (2, 3, 3)
+    with pytest.raises(ValueError, match="gain_set"):
+        jilc.paper_gains("set9")
+    with pytest.raises(ValueError, match="gains.Kp"):
+        _single("bea", gains=jilc.Gains(np.ones(4), *SET1[1:]), max_iterations=1)
+    with pytest.raises(ValueError, match="algorithm"):
+        _single("pid", max_iterations=1)
+
+
+def test_default_bounds_match_spec():
+    q_min, q_max = jilc.default_bounds(0.3)
+    np.testing.assert_allclose(q_max, [4.3, 2.3, 1.1], atol=1e-9)
+    np.testing.assert_allclose(q_min, -q_max)
