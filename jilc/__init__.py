@@ -30,3 +30,6 @@ from .ilc import paper_gains as paper_gains
 from .ilc import stack_gains as stack_gains
 from .ilc import default_bounds as default_bounds
 from .ilc import run_ilc as run_ilc
+from .results import load as load
+from .results import load_sweep as load_sweep
+from .results import RunData as RunData

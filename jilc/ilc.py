@@ -373,6 +373,8 @@ class IlcResult:
     u: np.ndarray  # (B, N+1, n) feed-forward of each run's last trial
     q: np.ndarray  # (B, N+1, n) sampled positions of the last trial (frozen after j*)
     t: np.ndarray  # (N+1,) sample times
+    traj: np.ndarray | None  # (B, K, M, n) positions of every trial at traj_t, if saved
+    traj_t: np.ndarray | None  # (M,)
     gains: Gains  # (B, n, n) each
     eps: np.ndarray  # (B,)
     mu: np.ndarray  # (B,)
@@ -458,6 +460,7 @@ def run_ilc(
     disturbance_scale=1.0,
     T: float = 2.0 * math.pi,
     divergence_guard=1e4,
+    save_trajectories: int = 0,
     progress: Callable | None = None,
     reference: Callable = paper_desired,
     disturbance: Callable = paper_disturbance,
@@ -480,6 +483,9 @@ def run_ilc(
       T: trial duration [s].
       divergence_guard: a run whose |q_i| or |q'_i| exceeds this (or turns
         non-finite) is stopped and reported diverged.
+      save_trajectories: if > 0, keep every trial's sampled positions every this
+        many samples (``IlcResult.traj``, for figures of the learning); 0 keeps the
+        last trial's only.
       progress: optional ``callback(k, info)`` after every iteration, with ``info`` a
         dict of plain values (``finished``, ``total``, ``worst_error``).
       reference, disturbance: functions of time returning (q_d, q'_d, q''_d) and eta,
@@ -555,11 +561,18 @@ def run_ilc(
     converged = np.zeros((B,), bool)
     diverged = np.zeros((B,), bool)
 
+    every = int(save_trajectories)
+    if every < 0:
+        raise ValueError(f"save_trajectories: must be >= 0, got {save_trajectories!r}")
+    traj_idx = np.arange(0, N + 1, every) if every else None
+    traj = np.full((B, K, len(traj_idx), n), np.nan) if every else None
+    q_last = np.zeros((B, N + 1, n))
+
     u = tuple(jnp.zeros((N + 1, B)) for _ in range(n))  # (3.4): u_0 = 0
     active = np.ones((B,), bool)
     for k in range(K):
         last = k == K - 1
-        u, stats, goal, _ = _iteration(st, p, u, jnp.asarray(active), last)
+        u, stats, goal, q_k = _iteration(st, p, u, jnp.asarray(active), last, record=bool(every))
         j_star = np.asarray(stats.j_star)
         idx = np.flatnonzero(active)
         stop_time[idx, k] = np.where(j_star[idx] <= N, j_star[idx] * st.dt_eff, T)
@@ -568,6 +581,10 @@ def run_ilc(
         stop_joint[idx, k] = np.asarray(stats.stop_joint)[idx]
         max_abs[idx, k] = np.asarray(stats.max_abs_error).T[idx]
         norm_max[idx, k] = np.asarray(stats.error_norm_max)[idx]
+        if every:
+            q_k = np.stack([np.asarray(x) for x in q_k], axis=-1).transpose(1, 0, 2)
+            q_last[idx] = q_k[idx]
+            traj[idx, k] = q_k[idx][:, traj_idx]
         goal = np.asarray(goal)
         iterations[idx] = k
         converged |= goal
@@ -580,10 +597,12 @@ def run_ilc(
             break
     K_run = int(iterations.max()) + 1
 
-    # The trajectory of each run's last trial: rerun it once with its final u.
-    everyone = jnp.ones((B,), bool)
-    u_copy = tuple(jnp.array(x) for x in u)
-    _, _, _, q_traj = _iteration(st, p, u_copy, everyone, True, record=True)
+    if not every:
+        # The trajectory of each run's last trial: rerun it once with its final u.
+        everyone = jnp.ones((B,), bool)
+        u_copy = tuple(jnp.array(x) for x in u)
+        _, _, _, q_traj = _iteration(st, p, u_copy, everyone, True, record=True)
+        q_last = np.stack([np.asarray(x) for x in q_traj], axis=-1).transpose(1, 0, 2)
 
     return IlcResult(
         algorithm=tuple(algos),
@@ -592,8 +611,10 @@ def run_ilc(
         stop_time=stop_time[:, :K_run], cut=cut[:, :K_run], stop_joint=stop_joint[:, :K_run],
         max_abs_error=max_abs[:, :K_run], error_norm_max=norm_max[:, :K_run],
         u=np.stack([np.asarray(x) for x in u], axis=-1).transpose(1, 0, 2),
-        q=np.stack([np.asarray(x) for x in q_traj], axis=-1).transpose(1, 0, 2),
+        q=q_last,
         t=np.arange(N + 1) * st.dt_eff,
+        traj=None if traj is None else traj[:, :K_run],
+        traj_t=None if traj_idx is None else traj_idx * st.dt_eff,
         gains=Gains(*mats), eps=eps_b, mu=mu_b, q_min=q_min, q_max=q_max,
         disturbance_scale=scale_b, dt=st.dt_eff, substeps=int(substeps),
         wall_time=time.perf_counter() - start,

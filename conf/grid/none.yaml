@@ -1,0 +1,2 @@
+# No in-process grid: run gain_sets x algorithms.
+enabled: false
