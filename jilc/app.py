@@ -97,7 +97,7 @@ def _gain_set(cfg, name, n, feedback_scale, learning_scale):
     custom = cfg["gains"].get("custom") or {}
     if name == "custom":
         base = sets.get("set1", {})
-        spec = {f: custom.get(f, base.get(f)) for f in GAIN_FIELDS}
+        spec = {f: base.get(f) if custom.get(f) is None else custom[f] for f in GAIN_FIELDS}
         prefix = "gains.custom"
     elif name in sets:
         spec, prefix = sets[name], f"gains.sets.{name}"
@@ -174,7 +174,8 @@ def build_experiment(cfg: dict) -> Experiment:
         if isinstance(names, str):
             names = [names]
         names = list(names)
-        if cfg["gains"].get("custom") and "custom" not in names:
+        custom = cfg["gains"].get("custom") or {}
+        if any(v is not None for v in custom.values()) and "custom" not in names:
             names.append("custom")
         if not names:
             raise ConfigError("gain_sets: must name at least one gain set")

@@ -5,7 +5,7 @@ sets:
   set3: {Kp: [100, 120, 130], Kv: [20, 40, 60], Lp: [65, 70, 80], Lv: [15, 20, 45]}      # (3.12)
 # Your own set, run as gain set `custom` (added to gain_sets when any key is given):
 #   python -m jilc gains.custom.Kp=[100,120,130]   (unset keys default to set1's)
-custom: {}
+custom: {Kp: null, Kv: null, Lp: null, Lv: null}
 # Multipliers on every set's feedback (Kp, Kv) and learning (Lp, Lv) gains.
 feedback_scale: 1.0
 learning_scale: 1.0
