@@ -445,6 +445,95 @@ def _nested(m: np.ndarray) -> tuple:
     return tuple(tuple(jnp.asarray(m[:, i, j]) for j in range(m.shape[2])) for i in range(m.shape[1]))
 
 
+@dataclasses.dataclass(frozen=True)
+class Batch:
+    """A validated batch, ready for the jitted iteration: static part and array leaves."""
+
+    st: _Static
+    p: _Params
+    algorithms: tuple
+    gains: Gains  # (B, n, n) each
+    eps: np.ndarray
+    mu: np.ndarray
+    q_min: np.ndarray
+    q_max: np.ndarray
+    disturbance_scale: np.ndarray
+
+
+def prepare(
+    robot: Robot,
+    estimate: Robot,
+    gains: Gains,
+    algorithm,
+    *,
+    dt: float = 1e-3,
+    substeps: int = 1,
+    eps=0.3,
+    mu=0.005,
+    bounds=None,
+    disturbance_scale=1.0,
+    T: float = 2.0 * math.pi,
+    divergence_guard=1e4,
+    reference: Callable = paper_desired,
+    disturbance: Callable = paper_disturbance,
+) -> Batch:
+    """Validate the arguments of :func:`run_ilc` and build the batch (see there)."""
+    validate_robot(robot, "robot")
+    validate_robot(estimate, "estimate")
+    n = robot.n
+    if estimate.n != n:
+        raise ValueError(f"estimate: has {estimate.n} joints, robot has {n}")
+    algos = [algorithm] if isinstance(algorithm, str) else list(algorithm)
+    for a in algos:
+        if a not in ALGORITHMS:
+            raise ValueError(f"algorithm: unknown name {a!r}; expected one of {list(ALGORITHMS)}")
+    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
+    if not (np.isfinite(dt) and 0 < dt <= T):
+        raise ValueError(f"dt: must be in (0, T={T:g}], got {dt!r}")
+
+    mats = _gain_matrices(gains, n)
+    B = _batch_size(
+        *(m.shape[0] for m in mats), len(algos),
+        _leading(eps, 0), _leading(mu, 0), _leading(disturbance_scale, 0),
+        *([] if bounds is None else [_leading(bounds[0], 1), _leading(bounds[1], 1)]),
+    )
+    mats = [np.broadcast_to(m, (B, n, n)).copy() for m in mats]
+    if len(algos) == 1:
+        algos = algos * B
+    eps_b = _per_run(eps, B, "eps")
+    mu_b = _per_run(mu, B, "mu")
+    scale_b = _per_run(disturbance_scale, B, "disturbance_scale")
+    guard_b = _per_run(divergence_guard, B, "divergence_guard")
+    if bounds is None:
+        boxes = [default_bounds(e, T) for e in eps_b]
+        q_min = np.stack([b[0] for b in boxes])
+        q_max = np.stack([b[1] for b in boxes])
+    else:
+        q_min = _per_run(bounds[0], B, "bounds.q_min", (n,))
+        q_max = _per_run(bounds[1], B, "bounds.q_max", (n,))
+
+    N = int(round(T / dt))
+    st = _Static(
+        n=n, N=N, dt_eff=T / N, substeps=int(substeps),
+        shared_kinematics=_same_kinematics(robot, estimate),
+        diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
+        robot=_Frozen(robot), estimate=_Frozen(estimate),
+        reference=reference, disturbance=disturbance,
+    )
+    p = _Params(
+        Kp=_nested(mats[0]), Kv=_nested(mats[1]), Lp=_nested(mats[2]), Lv=_nested(mats[3]),
+        algorithm=jnp.asarray([ALGORITHMS.index(a) for a in algos], jnp.int32),
+        eps=jnp.asarray(eps_b), mu=jnp.asarray(mu_b),
+        q_min=tuple(jnp.asarray(q_min[:, i]) for i in range(n)),
+        q_max=tuple(jnp.asarray(q_max[:, i]) for i in range(n)),
+        disturbance_scale=jnp.asarray(scale_b), guard=jnp.asarray(guard_b),
+    )
+
+    return Batch(st=st, p=p, algorithms=tuple(algos), gains=Gains(*mats), eps=eps_b, mu=mu_b,
+                 q_min=q_min, q_max=q_max, disturbance_scale=scale_b)
+
+
 def run_ilc(
     robot: Robot,
     estimate: Robot,
@@ -497,59 +586,13 @@ def run_ilc(
     import time
 
     start = time.perf_counter()
-    validate_robot(robot, "robot")
-    validate_robot(estimate, "estimate")
-    n = robot.n
-    if estimate.n != n:
-        raise ValueError(f"estimate: has {estimate.n} joints, robot has {n}")
-    algos = [algorithm] if isinstance(algorithm, str) else list(algorithm)
-    for a in algos:
-        if a not in ALGORITHMS:
-            raise ValueError(f"algorithm: unknown name {a!r}; expected one of {list(ALGORITHMS)}")
-    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
-        raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
     if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
         raise ValueError(f"max_iterations: must be an integer >= 1, got {max_iterations!r}")
-    if not (np.isfinite(dt) and 0 < dt <= T):
-        raise ValueError(f"dt: must be in (0, T={T:g}], got {dt!r}")
-
-    mats = _gain_matrices(gains, n)
-    B = _batch_size(
-        *(m.shape[0] for m in mats), len(algos),
-        _leading(eps, 0), _leading(mu, 0), _leading(disturbance_scale, 0),
-        *([] if bounds is None else [_leading(bounds[0], 1), _leading(bounds[1], 1)]),
-    )
-    mats = [np.broadcast_to(m, (B, n, n)).copy() for m in mats]
-    if len(algos) == 1:
-        algos = algos * B
-    eps_b = _per_run(eps, B, "eps")
-    mu_b = _per_run(mu, B, "mu")
-    scale_b = _per_run(disturbance_scale, B, "disturbance_scale")
-    guard_b = _per_run(divergence_guard, B, "divergence_guard")
-    if bounds is None:
-        boxes = [default_bounds(e, T) for e in eps_b]
-        q_min = np.stack([b[0] for b in boxes])
-        q_max = np.stack([b[1] for b in boxes])
-    else:
-        q_min = _per_run(bounds[0], B, "bounds.q_min", (n,))
-        q_max = _per_run(bounds[1], B, "bounds.q_max", (n,))
-
-    N = int(round(T / dt))
-    st = _Static(
-        n=n, N=N, dt_eff=T / N, substeps=int(substeps),
-        shared_kinematics=_same_kinematics(robot, estimate),
-        diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
-        robot=_Frozen(robot), estimate=_Frozen(estimate),
-        reference=reference, disturbance=disturbance,
-    )
-    p = _Params(
-        Kp=_nested(mats[0]), Kv=_nested(mats[1]), Lp=_nested(mats[2]), Lv=_nested(mats[3]),
-        algorithm=jnp.asarray([ALGORITHMS.index(a) for a in algos], jnp.int32),
-        eps=jnp.asarray(eps_b), mu=jnp.asarray(mu_b),
-        q_min=tuple(jnp.asarray(q_min[:, i]) for i in range(n)),
-        q_max=tuple(jnp.asarray(q_max[:, i]) for i in range(n)),
-        disturbance_scale=jnp.asarray(scale_b), guard=jnp.asarray(guard_b),
-    )
+    batch = prepare(robot, estimate, gains, algorithm, dt=dt, substeps=substeps, eps=eps, mu=mu,
+                    bounds=bounds, disturbance_scale=disturbance_scale, T=T,
+                    divergence_guard=divergence_guard, reference=reference, disturbance=disturbance)
+    st, p, algos = batch.st, batch.p, list(batch.algorithms)
+    n, N, B = st.n, st.N, len(algos)
 
     K = int(max_iterations)
     stop_time = np.full((B, K), np.nan)
@@ -615,7 +658,7 @@ def run_ilc(
         t=np.arange(N + 1) * st.dt_eff,
         traj=None if traj is None else traj[:, :K_run],
         traj_t=None if traj_idx is None else traj_idx * st.dt_eff,
-        gains=Gains(*mats), eps=eps_b, mu=mu_b, q_min=q_min, q_max=q_max,
-        disturbance_scale=scale_b, dt=st.dt_eff, substeps=int(substeps),
+        gains=batch.gains, eps=batch.eps, mu=batch.mu, q_min=batch.q_min, q_max=batch.q_max,
+        disturbance_scale=batch.disturbance_scale, dt=st.dt_eff, substeps=int(substeps),
         wall_time=time.perf_counter() - start,
     )

@@ -86,25 +86,9 @@ def _trial_from(algorithm, u):
 
 
 def _params_and_static(algorithms, gains=SET1, eps=0.3):
-    """Build the engine's internal parameters the way run_ilc does (for trial-level tests)."""
-    import jax.numpy as jnp
-
-    B = len(algorithms)
-    mats = [np.broadcast_to(m, (B, 3, 3)) for m in ilc._gain_matrices(gains, 3)]
-    q_min, q_max = jilc.default_bounds(eps)
-    p = ilc._Params(
-        *[ilc._nested(m) for m in mats],
-        algorithm=jnp.asarray([ilc.ALGORITHMS.index(a) for a in algorithms], jnp.int32),
-        eps=jnp.full((B,), eps), mu=jnp.full((B,), 0.005),
-        q_min=tuple(jnp.full((B,), x) for x in q_min), q_max=tuple(jnp.full((B,), x) for x in q_max),
-        disturbance_scale=jnp.ones((B,)), guard=jnp.full((B,), 1e4),
-    )
-    st = ilc._Static(
-        n=3, N=N, dt_eff=2 * math.pi / N, substeps=1, shared_kinematics=True, diagonal_gains=True,
-        robot=ilc._Frozen(ROBOT), estimate=ilc._Frozen(ESTIMATE),
-        reference=jilc.desired, disturbance=jilc.disturbance,
-    )
-    return p, st
+    """The engine's internal batch, built the way run_ilc builds it."""
+    batch = ilc.prepare(ROBOT, ESTIMATE, gains, list(algorithms), dt=DT, eps=eps)
+    return batch.p, batch.st
 
 
 # --- JAX engine == NumPy reference --------------------------------------------------

@@ -1,0 +1,172 @@
+"""``python -m jilc.bench``: measured throughput, compile time and memory of the engine.
+
+A trial-step is one sample of one run (one RK4 step when substeps = 1). Every
+timing is taken after a warm-up call (compile excluded, reported separately) as the
+best of ``--repeat`` calls of one batched ILC iteration (trial + learning update).
+The batch mixes BEA and CO runs of the paper's gain sets on the paper arm.
+
+    python -m jilc.bench                      # the default suite
+    python -m jilc.bench --batch 1024 --dt 1e-3 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import sys
+import time
+
+import numpy as np
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _batch(B: int):
+    import jilc
+
+    names = ("set1", "set2", "set3")
+    gains = jilc.stack_gains([jilc.paper_gains(names[b % 3]) for b in range(B)])
+    algos = ["bea" if b % 2 == 0 else "co" for b in range(B)]
+    return gains, algos
+
+
+def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3) -> dict:
+    """Time one batched ILC iteration of B runs; returns a result row."""
+    import jax
+    import jax.numpy as jnp
+
+    import jilc
+    from jilc import ilc
+
+    robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
+    gains, algos = _batch(B)
+    batch = ilc.prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps)
+    st, p = batch.st, batch.p
+    N = st.N
+    active = jnp.ones((B,), bool)
+
+    def fresh_u():
+        return tuple(jnp.zeros((N + 1, B)) for _ in range(st.n))
+
+    t0 = time.perf_counter()
+    lowered = ilc._iteration.lower(st, p, fresh_u(), active, False)
+    compiled = lowered.compile()
+    compile_s = time.perf_counter() - t0
+    out = compiled(p, fresh_u(), active, False)
+    jax.block_until_ready(out)
+    best = math.inf
+    for _ in range(repeat):
+        u = fresh_u()
+        jax.block_until_ready(u)
+        t0 = time.perf_counter()
+        out = compiled(p, u, active, False)
+        jax.block_until_ready(out)
+        best = min(best, time.perf_counter() - t0)
+    steps = B * (N + 1)
+    return dict(impl="jax", batch=B, dt=dt, substeps=substeps, dtype="float64",
+                devices=len(jax.devices()), trial_steps_per_s=steps / best,
+                s_per_iteration=best, compile_s=compile_s)
+
+
+def bench_forward_dynamics(B: int = 1024, repeat: int = 20) -> float:
+    """Seconds of one jitted ``forward_dynamics`` call batched over B random states."""
+    import jax
+
+    import jilc
+
+    robot = jilc.paper_robot()
+    rng = np.random.default_rng(0)
+    q, qd, tau = (rng.normal(size=(B, 3)) for _ in range(3))
+    f = jax.jit(lambda q, qd, tau: jilc.forward_dynamics(robot, q, qd, tau))
+    jax.block_until_ready(f(q, qd, tau))
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(q, qd, tau))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_numpy(B: int, dt: float, samples: int = 200) -> dict:
+    """The plain NumPy reference: B single runs of a ``samples``-long trial."""
+    import jilc
+    from jilc import numpy_ref as nr
+
+    robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
+    gains, algos = _batch(B)
+    u = np.zeros((samples + 1, 3))
+    t0 = time.perf_counter()
+    for b in range(B):
+        g = [getattr(gains, f)[b] for f in ("Kp", "Kv", "Lp", "Lv")]
+        nr.trial(robot, estimate, *g, u, dt_eff=dt, N=samples, algorithm=algos[b], eps=1e9)
+    elapsed = time.perf_counter() - t0
+    return dict(impl="numpy", batch=B, dt=dt, substeps=1, dtype="float64", devices=1,
+                trial_steps_per_s=B * (samples + 1) / elapsed,
+                s_per_iteration=elapsed * (round(2 * math.pi / dt) + 1) / (samples + 1),
+                compile_s=0.0)
+
+
+def paper_table(dt: float) -> float:
+    """End-to-end seconds of the paper's six runs to convergence, compile included."""
+    import jilc
+
+    gains = jilc.stack_gains([jilc.paper_gains(s) for s in ("set1", "set2", "set3") for _ in range(2)])
+    t0 = time.perf_counter()
+    res = jilc.run_ilc(jilc.paper_robot(), jilc.paper_estimate(), gains, ["bea", "co"] * 3, dt=dt)
+    elapsed = time.perf_counter() - t0
+    print(f"paper table at dt={dt:g}: iterations {res.iterations.tolist()}, "
+          f"converged {res.converged.tolist()}, {elapsed:.1f} s", file=sys.stderr)
+    return elapsed
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m jilc.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, nargs="*", default=[1, 64, 1024, 4096])
+    parser.add_argument("--dt", type=float, default=1e-3)
+    parser.add_argument("--substeps", type=int, default=1)
+    parser.add_argument("--single-dt", type=float, default=1e-5,
+                        help="dt of the one-run seconds-per-iteration measurement (0 skips it)")
+    parser.add_argument("--paper-dt", type=float, default=1e-5,
+                        help="dt of the end-to-end paper table (0 skips it)")
+    parser.add_argument("--numpy-batch", type=int, nargs="*", default=[1, 1024])
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    args = parser.parse_args(argv)
+
+    fd_s = bench_forward_dynamics(1024)
+    print(f"forward_dynamics over 1024 states: {fd_s * 1e6:.1f} us per call", file=sys.stderr)
+    results = []
+    for B in args.batch:
+        row = bench_jax(B, args.dt, args.substeps, args.repeat)
+        results.append(row)
+        print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps}: "
+              f"{row['trial_steps_per_s']:.3e} trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, "
+              f"compile {row['compile_s']:.1f} s", file=sys.stderr)
+    if args.single_dt:
+        row = bench_jax(1, args.single_dt, 1, max(1, args.repeat - 1))
+        results.append(row)
+        print(f"jax   B=1 dt={args.single_dt:g}: {row['s_per_iteration']:.3f} s per ILC iteration",
+              file=sys.stderr)
+    for B in args.numpy_batch:
+        row = bench_numpy(B, args.dt, samples=200 if B <= 64 else 20)
+        results.append(row)
+        jax_row = next((r for r in results if r["impl"] == "jax" and r["batch"] == B
+                        and r["dt"] == args.dt), None)
+        ratio = f", jax/numpy = {jax_row['trial_steps_per_s'] / row['trial_steps_per_s']:.0f}x" if jax_row else ""
+        print(f"numpy B={B:5d}: {row['trial_steps_per_s']:.3e} trial-steps/s{ratio}", file=sys.stderr)
+    paper_s = paper_table(args.paper_dt) if args.paper_dt else None
+    out = {"results": results, "paper_table_s": paper_s, "peak_rss_mb": _peak_rss_mb(),
+           "forward_dynamics_1024_s": fd_s}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
