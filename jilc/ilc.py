@@ -505,6 +505,16 @@ def prepare(
     mu_b = _per_run(mu, B, "mu")
     scale_b = _per_run(disturbance_scale, B, "disturbance_scale")
     guard_b = _per_run(divergence_guard, B, "divergence_guard")
+    for name, values in (("eps", eps_b), ("mu", mu_b), ("divergence_guard", guard_b)):
+        bad = ~(np.isfinite(values) & (values > 0))
+        if bad.any():
+            raise ValueError(f"{name}: must be finite and > 0, got {values[bad][0]!r}")
+    if not np.all(np.isfinite(scale_b)):
+        raise ValueError(f"disturbance_scale: must be finite, got {scale_b[~np.isfinite(scale_b)][0]!r}")
+    for field, m in zip(Gains._fields, mats):
+        bad = ~np.isfinite(m) | (m < 0)
+        if bad.any():
+            raise ValueError(f"gains.{field}: entries must be finite and >= 0, got {m[bad][0]!r}")
     if bounds is None:
         boxes = [default_bounds(e, T) for e in eps_b]
         q_min = np.stack([b[0] for b in boxes])
@@ -512,6 +522,8 @@ def prepare(
     else:
         q_min = _per_run(bounds[0], B, "bounds.q_min", (n,))
         q_max = _per_run(bounds[1], B, "bounds.q_max", (n,))
+        if np.any(q_min >= q_max):
+            raise ValueError(f"bounds: need q_min < q_max, got q_min={q_min.tolist()}, q_max={q_max.tolist()}")
 
     N = int(round(T / dt))
     st = _Static(

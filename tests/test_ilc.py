@@ -184,6 +184,22 @@ def test_gains_shapes_and_paper_sets():
         _single("pid", max_iterations=1)
 
 
+@pytest.mark.parametrize("kwargs,key", [
+    (dict(eps=0.0), "eps"), (dict(mu=-1.0), "mu"), (dict(eps=np.nan), "eps"),
+    (dict(gains=jilc.Gains(-SET1.Kp, *SET1[1:])), "gains.Kp"),
+    (dict(gains=jilc.Gains(*SET1[:3], np.full((3, 3), np.inf))), "gains.Lv"),
+    (dict(bounds=(np.ones(3), np.zeros(3))), "bounds"), (dict(dt=-1e-3), "dt"),
+    (dict(substeps=0), "substeps"), (dict(max_iterations=0), "max_iterations"),
+    (dict(disturbance_scale=np.inf), "disturbance_scale"),
+])
+def test_bad_arguments_raise_one_line_errors_naming_the_argument(kwargs, key):
+    kwargs = dict(kwargs)
+    gains = kwargs.pop("gains", SET1)
+    with pytest.raises(ValueError, match=key) as info:
+        _single("bea", gains=gains, **kwargs)
+    assert "\n" not in str(info.value)
+
+
 def test_default_bounds_match_spec():
     q_min, q_max = jilc.default_bounds(0.3)
     np.testing.assert_allclose(q_max, [4.3, 2.3, 1.1], atol=1e-9)
