@@ -28,3 +28,7 @@ hydra:
   callbacks:
     aggregate:
       _target_: jilc.app.AggregateSweep
+
+# Continue an interrupted run from its checkpoint.npz (and skip finished jobs of a
+# rerun multirun: pass the same hydra.run.dir / hydra.sweep.dir).
+resume: false

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import logging
 import math
+import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from . import ilc as _ilc
-from .results import PAPER_ITERATIONS, atomic_write_text, find_runs, load, save_run
+from .results import PAPER_ITERATIONS, atomic_write_bytes, atomic_write_text, find_runs, load, save_run
 from .robot import Robot, paper_estimate, paper_robot
 
 log = logging.getLogger("jilc")
@@ -131,8 +133,22 @@ def _robot(cfg, n=3) -> tuple:
     return robot, estimate
 
 
+def _check_finite(node, path=""):
+    """Every number anywhere in the config must be finite."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key != "hydra":
+                _check_finite(value, f"{path}.{key}" if path else str(key))
+    elif isinstance(node, (list, tuple)):
+        for i, value in enumerate(node):
+            _check_finite(value, f"{path}[{i}]")
+    elif isinstance(node, float) and not math.isfinite(node):
+        raise ConfigError(f"{path}: NaN or inf is not allowed, got {node!r}")
+
+
 def build_experiment(cfg: dict) -> Experiment:
     """Turn a resolved config (plain dict) into an :class:`Experiment`; raises ConfigError."""
+    _check_finite(cfg)
     n = 3
     robot, estimate = _robot(cfg, n)
     T = _number(cfg, "sim.T", low=0.0, low_open=True)
@@ -267,23 +283,73 @@ def write_grid_csv(outdir: Path, summary: dict, arrays: dict) -> Path:
     return atomic_write_text(outdir / "grid.csv", buf.getvalue())
 
 
+CHECKPOINT = "checkpoint.npz"
+_NOT_FINGERPRINTED = ("output", "resume", "hydra")
+
+
+def fingerprint(cfg: dict) -> str:
+    """The part of a config that fixes the numbers (a checkpoint must match it)."""
+    import json
+
+    return json.dumps({k: v for k, v in cfg.items() if k not in _NOT_FINGERPRINTED}, sort_keys=True)
+
+
+def _save_checkpoint(path: Path, state: dict, fp: str) -> None:
+    buf = io.BytesIO()
+    np.savez(buf, fingerprint=np.asarray(fp), **{k: np.asarray(v) for k, v in state.items()})
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_checkpoint(path: Path, fp: str) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        state = {k: z[k] for k in z.files}
+    if str(state.pop("fingerprint")) != fp:
+        raise ConfigError(f"resume: {path} was written by a different config; "
+                          "remove it or rerun with the config that wrote it")
+    return state
+
+
 def run_job(cfg: dict, outdir) -> dict:
-    """Run one job from a resolved config dict into ``outdir``; returns the summary."""
+    """Run one job from a resolved config dict into ``outdir``; returns the summary.
+
+    After every finished iteration the loop state (u_k and the histories) is saved
+    atomically to ``checkpoint.npz``. With ``resume=true`` a job whose results are
+    complete is skipped, and an interrupted one continues from its checkpoint.
+    """
     from .contraction import contraction_factor
     from .ilc import run_ilc
 
     outdir = Path(outdir)
     exp = build_experiment(cfg)
     out = cfg.get("output", {})
+    resume = bool(cfg.get("resume", False))
+    if resume and (outdir / "summary.json").is_file():
+        print(f"complete, skipped: {outdir}")
+        return load(outdir).summary
+    fp = fingerprint(cfg)
+    ckpt = outdir / CHECKPOINT
+    state = _load_checkpoint(ckpt, fp) if resume and ckpt.is_file() else None
+    if state is not None:
+        log.info("resuming %s at iteration %d", outdir, int(state["next_k"]))
     B = len(exp.algorithms)
     every = int(out.get("trajectory_every", 0) or 0) if B <= 64 else 0
     progress = Progress(exp.kwargs["max_iterations"]) if out.get("progress", True) else None
+    save_every = int(out.get("checkpoint_every", 1) or 0)
+
+    def checkpoint(s):
+        if save_every and (int(s["next_k"]) % save_every == 0):
+            _save_checkpoint(ckpt, s, fp)
+
     log.info("running %d runs (%s) at dt=%g, substeps=%d", B, ", ".join(sorted(set(exp.algorithms))),
              exp.kwargs["dt"], exp.kwargs["substeps"])
+    outdir.mkdir(parents=True, exist_ok=True)
     result = run_ilc(exp.robot, exp.estimate, exp.gains, list(exp.algorithms),
-                     save_trajectories=every, progress=progress, **exp.kwargs)
+                     save_trajectories=every, progress=progress, checkpoint=checkpoint,
+                     resume_from=state, **exp.kwargs)
     rho = contraction_factor(exp.robot, exp.estimate) if out.get("rho", True) else float("nan")
-    summary = save_run(outdir, result, exp.gain_sets, rho=rho, config=cfg, extra_arrays=exp.grid)
+    diverged = [i for i in range(B) if result.diverged[i]]
+    summary = save_run(outdir, result, exp.gain_sets, rho=rho, config=cfg, extra_arrays=exp.grid,
+                       extra_summary={"diverged_runs": diverged})
     data = load(outdir)
     if exp.grid is not None:
         write_grid_csv(outdir, summary, data.arrays)
@@ -291,10 +357,14 @@ def run_job(cfg: dict, outdir) -> dict:
         from .plots import plot_all
 
         plot_all(dict(data.arrays), outdir)
+    if ckpt.is_file():
+        ckpt.unlink()  # the results are complete; summary.json marks them so
     if exp.grid is None or B <= 64:
         print(format_table(summary["runs"]))
     else:
         _print_grid_summary(summary)
+    if diverged:
+        print(f"diverged runs: {diverged} (their statistics stop at the divergence)")
     print(f"rho = {rho:.4f}; wall time of the engine call {result.wall_time:.1f} s; results in {outdir}")
     return summary
 
@@ -308,18 +378,39 @@ def _print_grid_summary(summary):
         print(f"{a}: {len(conv)}/{len(sel)} grid points converged; fewest iterations {best}")
 
 
+class Interrupted(Exception):
+    """SIGTERM or SIGINT: stop between writes (every file is complete or absent)."""
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signal.Signals(signum).name)
+
+
 def main(cfg) -> None:
     """Hydra task function (the config is converted once, here)."""
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
     from omegaconf import OmegaConf
 
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no "no TPU" notes
+    hc = HydraConfig.get()
+    outdir = Path(hc.runtime.output_dir)
+    multirun = hc.mode == RunMode.MULTIRUN
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, _raise_interrupted)
     plain = OmegaConf.to_container(cfg, resolve=True)
     try:
-        run_job(plain, HydraConfig.get().runtime.output_dir)
-    except ConfigError as err:
+        run_job(plain, outdir)
+    except ValueError as err:  # ConfigError, or the engine's own one-line checks (e.g. memory)
         print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+        if not multirun:
+            sys.exit(2)
+        # In a sweep, a bad job is recorded and the others (and the aggregation) go on.
+        atomic_write_text(outdir / "failed.json", json.dumps({"error": str(err)}))
+    except Interrupted as err:
+        print(f"\ninterrupted ({err}); finished iterations are in {outdir / CHECKPOINT}; "
+              "rerun the same command with resume=true to continue", file=sys.stderr)
+        sys.exit(128 + (15 if str(err) == "SIGTERM" else 2))
 
 
 def cli(argv=None) -> None:
@@ -360,10 +451,20 @@ def aggregate_sweep(sweep_dir) -> Path | None:
                 "cut_trials": r["cut_trials"], "final_e1": e[0], "final_e2": e[1], "final_e3": e[2],
                 "rho": data.summary.get("rho"), "wall_time_s": data.summary.get("wall_time_s"),
             })
+    for failed in sorted(sweep_dir.rglob("failed.json")):
+        try:
+            error = json.loads(failed.read_text()).get("error")
+        except (OSError, ValueError) as err:
+            error = f"unreadable failed.json: {err}"
+        rows.append({"job": str(failed.parent.relative_to(sweep_dir)), "status": "failed", "error": error})
     if not rows:
         return None
+    fields = []
+    for row in rows:
+        row.setdefault("status", "ok")
+        fields += [k for k in row if k not in fields]
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w = csv.DictWriter(buf, fieldnames=fields, restval="")
     w.writeheader()
     w.writerows(rows)
     return atomic_write_text(sweep_dir / "sweep_summary.csv", buf.getvalue())

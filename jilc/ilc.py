@@ -178,6 +178,22 @@ class _Static:
     disturbance: Callable
 
 
+def _barrier(tree):
+    """Materialise the array leaves of ``tree`` (constants pass through unchanged).
+
+    XLA's CPU fusion duplicates cheap producers into every consumer; across a whole
+    chain's dynamics that recomputes the kinematics once per output entry (measured:
+    318 batch-sized sin/cos where 24 are needed). A barrier at each stage boundary
+    computes every intermediate once.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    idx = [i for i, x in enumerate(leaves) if not la.is_const(x)]
+    kept = jax.lax.optimization_barrier([leaves[i] for i in idx])
+    for i, x in zip(idx, kept):
+        leaves[i] = x
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
 def _mat(M, x, diagonal: bool = False):
     """M x for nested M; ``diagonal`` reads only M's diagonal (structurally diagonal gains)."""
     if diagonal:
@@ -200,18 +216,19 @@ def _make_trial(st: _Static):
     def acceleration(p, u_j, t, q, qd):
         """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q)."""
         q_d, qd_d, qdd_d, eta = signals(t)
-        links = dyn._kinematics(robot, q)
-        links_hat = links if st.shared_kinematics else dyn._kinematics(estimate, q)
-        A = dyn._mass_matrix(robot, links)
-        Ahat = dyn._mass_matrix(estimate, links_hat)
+        links = _barrier(dyn._kinematics(robot, q))
+        links_hat = links if st.shared_kinematics else _barrier(dyn._kinematics(estimate, q))
+        A = _barrier(dyn._mass_matrix(robot, links))
+        Ahat = _barrier(dyn._mass_matrix(estimate, links_hat))
         e = [q_d[i] - q[i] for i in range(n)]
         ed = [qd_d[i] - qd[i] for i in range(n)]
         Kp_e, Kv_ed = _mat(p.Kp, e, st.diagonal_gains), _mat(p.Kv, ed, st.diagonal_gains)
         fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
         bias = dyn._rnea(robot, links, qd, None, gravity=True)
         fric = dyn._friction(robot, qd)
-        rhs = [u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i] for i in range(n)]
-        qdd = la.cholesky_solve(A, rhs)
+        rhs = _barrier([u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i]
+                        for i in range(n)])
+        qdd = _barrier(la.cholesky_solve(A, rhs))
         return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
 
     def rk4(p, u_j, t, q, qd, k1):
@@ -546,6 +563,66 @@ def prepare(
                  q_min=q_min, q_max=q_max, disturbance_scale=scale_b)
 
 
+_STATE_SHAPES = {
+    "u": lambda B, N, n, K, M: (N + 1, B, n), "active": lambda B, N, n, K, M: (B,),
+    "stop_time": lambda B, N, n, K, M: (B, K), "cut": lambda B, N, n, K, M: (B, K),
+    "stop_joint": lambda B, N, n, K, M: (B, K), "max_abs_error": lambda B, N, n, K, M: (B, K, n),
+    "error_norm_max": lambda B, N, n, K, M: (B, K), "iterations": lambda B, N, n, K, M: (B,),
+    "converged": lambda B, N, n, K, M: (B,), "diverged": lambda B, N, n, K, M: (B,),
+    "q_last": lambda B, N, n, K, M: (B, N + 1, n),
+}
+
+
+def _restore(state: dict, B, N, n, K, traj_idx) -> dict:
+    """Copy a checkpointed loop state, checking it fits this run."""
+    M = 0 if traj_idx is None else len(traj_idx)
+    out = {"next_k": int(np.asarray(state["next_k"]))}
+    for key, shape in _STATE_SHAPES.items():
+        value = np.array(state[key])
+        if value.shape != shape(B, N, n, K, M):
+            raise ValueError(f"resume_from.{key}: shape {value.shape} does not fit this run "
+                             f"(expected {shape(B, N, n, K, M)}); the checkpoint is of another config")
+        out[key] = value
+    if M:
+        if "traj" not in state or np.shape(state["traj"]) != (B, K, M, n):
+            raise ValueError("resume_from.traj: missing or of another shape; the checkpoint is of another config")
+        out["traj"] = np.array(state["traj"])
+    return out
+
+
+def memory_estimate(B: int, N: int, n: int, K: int, M: int = 0) -> int:
+    """Bytes a run of B runs on N+1 samples needs at its peak (float64), roughly.
+
+    The feed-forward lives on the sample grid: u_k, u_{k+1} and the recorded
+    positions are (N+1, B, n) each, with host copies of u and q; histories are
+    (B, K, n); saved trajectories (B, K, M, n).
+    """
+    grid = 8 * (N + 1) * B * n
+    return 6 * grid + 8 * B * K * (2 * n + 4) + 8 * B * K * M * n
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes (None where it cannot be read)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def check_memory(B: int, N: int, n: int, K: int, M: int = 0) -> None:
+    """Raise ValueError when the run would not fit in the available memory."""
+    need, have = memory_estimate(B, N, n, K, M), available_memory()
+    if have is not None and need > have:
+        raise ValueError(
+            f"batch: {B} runs x {N + 1} samples need about {need / 2**30:.1f} GiB of memory, "
+            f"{have / 2**30:.1f} GiB are available (use fewer runs, a larger dt, or fewer saved trajectories)"
+        )
+
+
 def run_ilc(
     robot: Robot,
     estimate: Robot,
@@ -563,6 +640,8 @@ def run_ilc(
     divergence_guard=1e4,
     save_trajectories: int = 0,
     progress: Callable | None = None,
+    checkpoint: Callable | None = None,
+    resume_from: dict | None = None,
     reference: Callable = paper_desired,
     disturbance: Callable = paper_disturbance,
 ) -> IlcResult:
@@ -589,6 +668,11 @@ def run_ilc(
         last trial's only.
       progress: optional ``callback(k, info)`` after every iteration, with ``info`` a
         dict of plain values (``finished``, ``total``, ``worst_error``).
+      checkpoint: optional ``callback(state)`` after every iteration, with ``state``
+        a dict of NumPy arrays (the loop state: ``next_k``, ``u``, ``active`` and the
+        histories so far); saving it lets an interrupted run resume.
+      resume_from: such a state; the run continues at iteration ``next_k`` and
+        ends with exactly the results of an uninterrupted run.
       reference, disturbance: functions of time returning (q_d, q'_d, q''_d) and eta,
         each of shape (..., n).
 
@@ -607,49 +691,61 @@ def run_ilc(
     n, N, B = st.n, st.N, len(algos)
 
     K = int(max_iterations)
-    stop_time = np.full((B, K), np.nan)
-    cut = np.zeros((B, K), bool)
-    stop_joint = np.full((B, K), -1, np.int64)
-    max_abs = np.full((B, K, n), np.nan)
-    norm_max = np.full((B, K), np.nan)
-    iterations = np.full((B,), -1, np.int64)
-    converged = np.zeros((B,), bool)
-    diverged = np.zeros((B,), bool)
-
     every = int(save_trajectories)
     if every < 0:
         raise ValueError(f"save_trajectories: must be >= 0, got {save_trajectories!r}")
     traj_idx = np.arange(0, N + 1, every) if every else None
-    traj = np.full((B, K, len(traj_idx), n), np.nan) if every else None
-    q_last = np.zeros((B, N + 1, n))
+    check_memory(B, N, n, K, 0 if traj_idx is None else len(traj_idx))
 
-    u = tuple(jnp.zeros((N + 1, B)) for _ in range(n))  # (3.4): u_0 = 0
-    active = np.ones((B,), bool)
-    for k in range(K):
+    if resume_from is not None:
+        s = _restore(resume_from, B, N, n, K, traj_idx)
+    else:
+        s = dict(
+            next_k=0,
+            u=np.zeros((N + 1, B, n)),  # (3.4): u_0 = 0
+            active=np.ones((B,), bool),
+            stop_time=np.full((B, K), np.nan), cut=np.zeros((B, K), bool),
+            stop_joint=np.full((B, K), -1, np.int64), max_abs_error=np.full((B, K, n), np.nan),
+            error_norm_max=np.full((B, K), np.nan), iterations=np.full((B,), -1, np.int64),
+            converged=np.zeros((B,), bool), diverged=np.zeros((B,), bool),
+            q_last=np.zeros((B, N + 1, n)),
+        )
+        if every:
+            s["traj"] = np.full((B, K, len(traj_idx), n), np.nan)
+    active = s["active"]
+    u = tuple(jnp.asarray(s["u"][:, :, i]) for i in range(n))
+    for k in range(s["next_k"], K):
+        if not active.any():
+            break
         last = k == K - 1
         u, stats, goal, q_k = _iteration(st, p, u, jnp.asarray(active), last, record=bool(every))
         j_star = np.asarray(stats.j_star)
         idx = np.flatnonzero(active)
-        stop_time[idx, k] = np.where(j_star[idx] <= N, j_star[idx] * st.dt_eff, T)
+        s["stop_time"][idx, k] = np.where(j_star[idx] <= N, j_star[idx] * st.dt_eff, T)
         div = np.asarray(stats.diverged)
-        cut[idx, k] = (j_star[idx] <= N) & ~div[idx]
-        stop_joint[idx, k] = np.asarray(stats.stop_joint)[idx]
-        max_abs[idx, k] = np.asarray(stats.max_abs_error).T[idx]
-        norm_max[idx, k] = np.asarray(stats.error_norm_max)[idx]
+        s["cut"][idx, k] = (j_star[idx] <= N) & ~div[idx]
+        s["stop_joint"][idx, k] = np.asarray(stats.stop_joint)[idx]
+        s["max_abs_error"][idx, k] = np.asarray(stats.max_abs_error).T[idx]
+        s["error_norm_max"][idx, k] = np.asarray(stats.error_norm_max)[idx]
         if every:
             q_k = np.stack([np.asarray(x) for x in q_k], axis=-1).transpose(1, 0, 2)
-            q_last[idx] = q_k[idx]
-            traj[idx, k] = q_k[idx][:, traj_idx]
+            s["q_last"][idx] = q_k[idx]
+            s["traj"][idx, k] = q_k[idx][:, traj_idx]
         goal = np.asarray(goal)
-        iterations[idx] = k
-        converged |= goal
-        diverged |= div & active
+        s["iterations"][idx] = k
+        s["converged"] |= goal
+        s["diverged"] |= div & active
         active = active & ~goal & ~div
+        s["active"], s["next_k"] = active, k + 1
         if progress is not None:
             progress(k, dict(finished=int(B - active.sum()), total=B,
-                             worst_error=float(np.nanmax(norm_max[:, k])) if idx.size else 0.0))
-        if not active.any():
-            break
+                             worst_error=float(np.nanmax(s["error_norm_max"][:, k])) if idx.size else 0.0))
+        if checkpoint is not None:
+            s["u"] = np.stack([np.asarray(x) for x in u], axis=-1)
+            checkpoint(s)
+    stop_time, cut, stop_joint = s["stop_time"], s["cut"], s["stop_joint"]
+    max_abs, norm_max, iterations = s["max_abs_error"], s["error_norm_max"], s["iterations"]
+    converged, diverged, q_last, traj = s["converged"], s["diverged"], s["q_last"], s.get("traj")
     K_run = int(iterations.max()) + 1
 
     if not every:

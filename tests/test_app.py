@@ -190,3 +190,73 @@ def test_notebook_executes(tmp_path):
                    resources={"metadata": {"path": str(tmp_path)}}).execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
+
+
+# --- reliability: NaN in the config, failed sweep jobs, SIGTERM and resume ------------
+
+
+def test_nan_anywhere_in_the_config_is_a_config_error():
+    cfg = _compose(["robot.gravity=[0,0,nan]"])
+    with pytest.raises(ConfigError, match=r"robot\.gravity\[2\]: NaN or inf"):
+        build_experiment(cfg)
+
+
+def test_a_failed_sweep_job_does_not_stop_the_sweep_or_its_aggregation(tmp_path):
+    sweep_dir = tmp_path / "multi"
+    proc = _cli(["-m", *COARSE, "output.figures=false", "gain_sets=[set1]", "ilc.eps=0.3,-1",
+                 f"hydra.sweep.dir={sweep_dir}"], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = list(csv.DictReader((sweep_dir / "sweep_summary.csv").open()))
+    assert {r["status"] for r in rows} == {"ok", "failed"}
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert len(failed) == 1 and "ilc.eps" in failed[0]["error"]
+
+
+def _slow_job(run_dir):
+    # about 15 trials of 6 runs at dt = 5e-3: long enough to interrupt mid-way
+    return ["sim.dt=5e-3", "ilc.max_iterations=15", "ilc.mu=1e-6", "output.figures=false",
+            "output.rho=false", "output.progress=false", f"hydra.run.dir={run_dir}"]
+
+
+def test_sigterm_leaves_complete_files_and_resume_equals_uninterrupted(tmp_path):
+    import signal
+    import time
+
+    run_dir = tmp_path / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "jilc", *_slow_job(run_dir)], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ckpt = run_dir / "checkpoint.npz"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if ckpt.exists():
+            with np.load(ckpt) as z:
+                if int(z["next_k"]) >= 3:
+                    break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the job ended before it could be interrupted"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err[-2000:]
+    assert "resume=true" in err and "Traceback" not in err
+    # complete files or none: no result files, no temporaries, a loadable checkpoint
+    assert not (run_dir / "summary.json").exists()
+    assert not list(run_dir.glob(".*.tmp"))
+    with np.load(ckpt) as z:
+        k_stop = int(z["next_k"])
+        assert z["u"].shape[1] == 6 and k_stop >= 3
+    # resume and compare with an uninterrupted run of the same config
+    again = _cli([*_slow_job(run_dir), "resume=true"], cwd=tmp_path)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "resuming" in again.stderr + again.stdout
+    ref_dir = tmp_path / "ref"
+    ref = _cli(_slow_job(ref_dir), cwd=tmp_path)
+    assert ref.returncode == 0, ref.stderr[-2000:]
+    a, b = jilc.load(run_dir), jilc.load(ref_dir)
+    assert a.runs == b.runs
+    for key in ("u", "q", "max_abs_error", "stop_time", "traj"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert not ckpt.exists()  # removed once the results are complete
+    # a rerun with resume=true skips the complete job
+    skip = _cli([*_slow_job(run_dir), "resume=true"], cwd=tmp_path)
+    assert skip.returncode == 0 and "complete, skipped" in skip.stdout

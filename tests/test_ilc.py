@@ -27,12 +27,14 @@ def _single(algorithm, gains=SET1, **kw):
 # --- stop rules on hand-made cases ---------------------------------------------------
 
 
-def test_bea_eps_zero_cuts_at_sample_zero():
-    """||e(0)|| = 0 >= eps = 0: the trial stops at j* = 0, nothing is learned."""
-    res = _single("bea", eps=0.0, max_iterations=2)
-    assert res.stop_time[0, 0] == 0.0 and res.cut[0, 0]
-    np.testing.assert_array_equal(res.u, 0.0)  # u_1 = u_0 on every sample j >= j* = 0
-    np.testing.assert_array_equal(res.q, np.broadcast_to(res.q[:, :1], res.q.shape))
+def test_bea_tiny_eps_cuts_at_sample_one():
+    """e(0) = 0 < eps, but any error at t_1 exceeds eps = 1e-12: j* = 1, only sample 0
+    is learned, and the state stays at x_1."""
+    res = _single("bea", eps=1e-12, max_iterations=2)
+    assert res.cut[0, 0] and res.stop_time[0, 0] == pytest.approx(res.dt, rel=1e-15)
+    assert np.any(res.u[0, 0] != 0.0)  # u_1(t_0) learned
+    np.testing.assert_array_equal(res.u[0, 1:], 0.0)  # u_1 = u_0 on every sample j >= j* = 1
+    np.testing.assert_array_equal(res.q[0, 1:], np.broadcast_to(res.q[0, 1], res.q[0, 1:].shape))
 
 
 def test_co_box_excluding_start_cuts_at_sample_zero_on_lowest_joint():
@@ -204,3 +206,30 @@ def test_default_bounds_match_spec():
     q_min, q_max = jilc.default_bounds(0.3)
     np.testing.assert_allclose(q_max, [4.3, 2.3, 1.1], atol=1e-9)
     np.testing.assert_allclose(q_min, -q_max)
+
+
+# --- checkpoints and resume -----------------------------------------------------------
+
+
+def test_resume_from_checkpoint_equals_uninterrupted_run():
+    gains = jilc.stack_gains([SET1, jilc.paper_gains("set3")])
+    kw = dict(dt=DT, max_iterations=7, save_trajectories=50)
+    states = []
+
+    def keep(state):
+        states.append({k: np.copy(v) for k, v in state.items()})
+
+    full = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co"], checkpoint=keep, **kw)
+    assert [s["next_k"] for s in states] == list(range(1, full.trials.max() + 1))
+    resumed = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co"], resume_from=states[2], **kw)
+    for field in ("iterations", "converged", "diverged", "stop_time", "cut", "stop_joint",
+                  "max_abs_error", "error_norm_max", "u", "q", "traj"):
+        np.testing.assert_array_equal(getattr(resumed, field), getattr(full, field), err_msg=field)
+    with pytest.raises(ValueError, match="resume_from.u"):
+        jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co"], resume_from=states[2], **dict(kw, dt=0.05))
+
+
+def test_memory_estimate_refuses_a_batch_that_cannot_fit():
+    with pytest.raises(ValueError, match=r"batch: .* GiB of memory, .* GiB are available"):
+        ilc.check_memory(B=10**6, N=628318, n=3, K=100)
+    ilc.check_memory(B=6, N=6283, n=3, K=100)  # the paper table fits
