@@ -58,14 +58,18 @@ def _pvec(field, i):
 _I3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
-def _kinematics(robot: Robot, q: list) -> list:
-    """Forward kinematics by Rodrigues' formula (SPEC section 1)."""
+def _kinematics(robot: Robot, q: list, trig=None) -> list:
+    """Forward kinematics by Rodrigues' formula (SPEC section 1).
+
+    ``trig`` optionally gives (cos q_i, sin q_i) per joint, computed once by the caller.
+    """
     R, p = _I3, (0.0, 0.0, 0.0)
     links = []
     for i in range(len(q)):
         e = _pvec(robot.axes, i)
         z = la.matvec(R, e)
-        R = la.matmul(R, la.rodrigues(e, jnp.cos(q[i]), jnp.sin(q[i])))
+        c, s_ = trig[i] if trig is not None else (jnp.cos(q[i]), jnp.sin(q[i]))
+        R = la.matmul(R, la.rodrigues(e, c, s_))
         r = la.matvec(R, _pvec(robot.links, i))
         s = la.matvec(R, _pvec(robot.coms, i))
         links.append(_Link(R, z, p, r, s))

@@ -54,6 +54,9 @@ __all__ = [
 
 ALGORITHMS = ("ilc", "bea", "co")  # index = the code carried per run
 _ILC, _BEA, _CO = 0, 1, 2
+# From this batch size on, stage intermediates are materialised (see _barrier):
+# measured 2.6x faster at B = 1024, 2.7x slower at B = 1 (per-conditional overhead).
+BARRIER_BATCH = 16
 
 
 class Gains(NamedTuple):
@@ -172,23 +175,27 @@ class _Static:
     substeps: int
     shared_kinematics: bool
     diagonal_gains: bool  # every gain matrix of every run is diagonal
+    fusion_barriers: bool  # materialise stage intermediates (pays off for large batches)
     robot: _Frozen
     estimate: _Frozen
     reference: Callable
     disturbance: Callable
 
 
-def _barrier(tree):
+def _barrier(tree, flag):
     """Materialise the array leaves of ``tree`` (constants pass through unchanged).
 
-    XLA's CPU fusion duplicates cheap producers into every consumer; across a whole
-    chain's dynamics that recomputes the kinematics once per output entry (measured:
-    318 batch-sized sin/cos where 24 are needed). A barrier at each stage boundary
-    computes every intermediate once.
+    XLA's CPU fusion duplicates producers into every consumer fusion; across a
+    whole chain's dynamics that recomputes the kinematics once per output entry
+    (measured: 318 batch-sized sin/cos where 24 are needed). An identity
+    ``lax.cond`` on a runtime-true predicate cannot be fused through, so every
+    intermediate before it is computed once. (``lax.optimization_barrier`` is
+    removed by the CPU pipeline before fusion and does not help.)
     """
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     idx = [i for i, x in enumerate(leaves) if not la.is_const(x)]
-    kept = jax.lax.optimization_barrier([leaves[i] for i in idx])
+    kept = jax.lax.cond(flag, lambda xs: xs, lambda xs: [jnp.zeros_like(x) for x in xs],
+                        [leaves[i] for i in idx])
     for i, x in zip(idx, kept):
         leaves[i] = x
     return jax.tree_util.tree_unflatten(treedef, leaves)
@@ -216,19 +223,21 @@ def _make_trial(st: _Static):
     def acceleration(p, u_j, t, q, qd):
         """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q)."""
         q_d, qd_d, qdd_d, eta = signals(t)
-        links = _barrier(dyn._kinematics(robot, q))
-        links_hat = links if st.shared_kinematics else _barrier(dyn._kinematics(estimate, q))
-        A = _barrier(dyn._mass_matrix(robot, links))
-        Ahat = _barrier(dyn._mass_matrix(estimate, links_hat))
+        on = p.eps[0] > -1.0  # always true, but only known at run time
+        bar = (lambda tree: _barrier(tree, on)) if st.fusion_barriers else (lambda tree: tree)
+        trig = bar([(jnp.cos(qi), jnp.sin(qi)) for qi in q])
+        links = bar(dyn._kinematics(robot, q, trig))
+        links_hat = links if st.shared_kinematics else bar(dyn._kinematics(estimate, q, trig))
+        A = bar(dyn._mass_matrix(robot, links))
+        Ahat = bar(dyn._mass_matrix(estimate, links_hat))
         e = [q_d[i] - q[i] for i in range(n)]
         ed = [qd_d[i] - qd[i] for i in range(n)]
         Kp_e, Kv_ed = _mat(p.Kp, e, st.diagonal_gains), _mat(p.Kv, ed, st.diagonal_gains)
         fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
         bias = dyn._rnea(robot, links, qd, None, gravity=True)
         fric = dyn._friction(robot, qd)
-        rhs = _barrier([u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i]
-                        for i in range(n)])
-        qdd = _barrier(la.cholesky_solve(A, rhs))
+        rhs = [u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i] for i in range(n)]
+        qdd = bar(la.cholesky_solve(A, rhs))
         return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
 
     def rk4(p, u_j, t, q, qd, k1):
@@ -541,12 +550,19 @@ def prepare(
         q_max = _per_run(bounds[1], B, "bounds.q_max", (n,))
         if np.any(q_min >= q_max):
             raise ValueError(f"bounds: need q_min < q_max, got q_min={q_min.tolist()}, q_max={q_max.tolist()}")
+        q0 = np.asarray(reference(np.float64(0.0))[0])
+        outside = np.any((q0 <= q_min) | (q0 >= q_max), axis=-1) & (np.asarray(algos) == "co")
+        if outside.any():
+            b = int(np.flatnonzero(outside)[0])
+            raise ValueError(f"bounds: q_d(0)={q0.tolist()} is outside the CO box of run {b}: "
+                             f"[{q_min[b].tolist()}, {q_max[b].tolist()}]")
 
     N = int(round(T / dt))
     st = _Static(
         n=n, N=N, dt_eff=T / N, substeps=int(substeps),
         shared_kinematics=_same_kinematics(robot, estimate),
         diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
+        fusion_barriers=B >= BARRIER_BATCH,
         robot=_Frozen(robot), estimate=_Frozen(estimate),
         reference=reference, disturbance=disturbance,
     )

@@ -37,13 +37,20 @@ def test_bea_tiny_eps_cuts_at_sample_one():
     np.testing.assert_array_equal(res.q[0, 1:], np.broadcast_to(res.q[0, 1], res.q[0, 1:].shape))
 
 
-def test_co_box_excluding_start_cuts_at_sample_zero_on_lowest_joint():
-    """q(0) = q_d(0) = (0, 2, 0.8): a box with Q_max = (1, 1.5, 0.5) has joints 2 and 3
-    outside at t = 0, so j* = 0 and the stop joint is the lowest index, 1 (0-based)."""
-    q_max = np.array([1.0, 1.5, 0.5])
-    res = _single("co", bounds=(-q_max - 5.0, q_max), max_iterations=1)
-    assert res.cut[0, 0] and res.stop_time[0, 0] == 0.0
-    assert res.stop_joint[0, 0] == 1
+def test_co_box_hugging_the_start_cuts_at_sample_one_on_lowest_joint():
+    """q(0) = q_d(0) = (0, 2, 0.8) lies inside a box whose upper bound on joint 1 and
+    lower bound on joint 3 are 1e-9 away from it. In the first sample q1 rises by about
+    4 dt = 0.04 (q1' = 4) and q3 falls by about 1.6 dt^2 = 1.6e-4, so j* = 1 and the
+    stop joint is the lowest index outside, joint 1 (0-based 0)."""
+    q_min = np.array([-5.0, -5.0, 0.8 - 1e-9])
+    q_max = np.array([1e-9, 5.0, 5.0])
+    res = _single("co", bounds=(q_min, q_max), max_iterations=1)
+    assert res.cut[0, 0] and res.stop_time[0, 0] == pytest.approx(res.dt, rel=1e-15)
+    assert res.q[0, 1, 0] >= q_max[0] and res.q[0, 1, 2] <= q_min[2]
+    assert res.stop_joint[0, 0] == 0
+    # without the bound on joint 1, joint 3 is the cause
+    res3 = _single("co", bounds=(q_min, np.array([5.0, 5.0, 5.0])), max_iterations=1)
+    assert res3.stop_time[0, 0] == pytest.approx(res.dt, rel=1e-15) and res3.stop_joint[0, 0] == 2
 
 
 def test_huge_eps_and_box_never_cut():
@@ -191,14 +198,16 @@ def test_gains_shapes_and_paper_sets():
     (dict(gains=jilc.Gains(-SET1.Kp, *SET1[1:])), "gains.Kp"),
     (dict(gains=jilc.Gains(*SET1[:3], np.full((3, 3), np.inf))), "gains.Lv"),
     (dict(bounds=(np.ones(3), np.zeros(3))), "bounds"), (dict(dt=-1e-3), "dt"),
+    (dict(bounds=(-np.ones(3), np.ones(3)), algorithm="co"), r"bounds: q_d\(0\)"),
     (dict(substeps=0), "substeps"), (dict(max_iterations=0), "max_iterations"),
     (dict(disturbance_scale=np.inf), "disturbance_scale"),
 ])
 def test_bad_arguments_raise_one_line_errors_naming_the_argument(kwargs, key):
     kwargs = dict(kwargs)
     gains = kwargs.pop("gains", SET1)
+    algorithm = kwargs.pop("algorithm", "bea")
     with pytest.raises(ValueError, match=key) as info:
-        _single("bea", gains=gains, **kwargs)
+        _single(algorithm, gains=gains, **kwargs)
     assert "\n" not in str(info.value)
 
 
