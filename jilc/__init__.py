@@ -1,5 +1,14 @@
 """jilc: JAX-accelerated batch experiments for constrained iterative learning control."""
 
+import os as _os
+
+# Split the host CPU into one XLA device per core, so that large batches can be
+# sharded over all cores (jilc.parallel). Only takes effect if JAX has not started
+# its CPU backend yet; JILC_HOST_DEVICES=N picks N, XLA_FLAGS naming it wins.
+if "xla_force_host_platform_device_count" not in _os.environ.get("XLA_FLAGS", ""):
+    _n = _os.environ.get("JILC_HOST_DEVICES") or str(len(_os.sched_getaffinity(0)) if hasattr(_os, "sched_getaffinity") else (_os.cpu_count() or 1))
+    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={_n}").strip()
+
 import jax as _jax
 
 # The numerics are float64 throughout (ILC accumulates corrections over many trials).

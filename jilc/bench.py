@@ -34,23 +34,26 @@ def _batch(B: int):
     return gains, algos
 
 
-def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3) -> dict:
+def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: int | None = None) -> dict:
     """Time one batched ILC iteration of B runs; returns a result row."""
     import jax
     import jax.numpy as jnp
 
     import jilc
     from jilc import ilc
+    from jilc.parallel import Placement, choose_devices
 
     robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
     gains, algos = _batch(B)
     batch = ilc.prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps)
-    st, p = batch.st, batch.p
+    st = batch.st
     N = st.N
-    active = jnp.ones((B,), bool)
+    place = Placement(B, choose_devices(B, devices))
+    p = place.put_tree(batch.p)
+    active = place.put(np.ones((B,), bool), fill=False)
 
     def fresh_u():
-        return tuple(jnp.zeros((N + 1, B)) for _ in range(st.n))
+        return tuple(place.put(jnp.zeros((N + 1, B)), fill=0.0) for _ in range(st.n))
 
     t0 = time.perf_counter()
     lowered = ilc._iteration.lower(st, p, fresh_u(), active, False)
@@ -68,7 +71,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3) -> dict:
         best = min(best, time.perf_counter() - t0)
     steps = B * (N + 1)
     return dict(impl="jax", batch=B, dt=dt, substeps=substeps, dtype="float64",
-                devices=len(jax.devices()), trial_steps_per_s=steps / best,
+                devices=place.devices, trial_steps_per_s=steps / best,
                 s_per_iteration=best, compile_s=compile_s)
 
 
@@ -134,18 +137,27 @@ def main(argv=None) -> int:
                         help="dt of the end-to-end paper table (0 skips it)")
     parser.add_argument("--numpy-batch", type=int, nargs="*", default=[1, 1024])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--devices", type=int, nargs="*", default=None,
+                        help="device counts to compare (default: automatic per batch size; "
+                             "the largest batch is also run on 1 device when more are available)")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
 
     fd_s = bench_forward_dynamics(1024)
     print(f"forward_dynamics over 1024 states: {fd_s * 1e6:.1f} us per call", file=sys.stderr)
     results = []
+    import jax
+
     for B in args.batch:
-        row = bench_jax(B, args.dt, args.substeps, args.repeat)
-        results.append(row)
-        print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps}: "
-              f"{row['trial_steps_per_s']:.3e} trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, "
-              f"compile {row['compile_s']:.1f} s", file=sys.stderr)
+        counts = args.devices or [None]
+        if args.devices is None and B == max(args.batch) and len(jax.devices()) > 1 and B >= 64:
+            counts = [1, None]
+        for devices in counts:
+            row = bench_jax(B, args.dt, args.substeps, args.repeat, devices)
+            results.append(row)
+            print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps} devices={row['devices']}: "
+                  f"{row['trial_steps_per_s']:.3e} trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, "
+                  f"compile {row['compile_s']:.1f} s", file=sys.stderr)
     if args.single_dt:
         row = bench_jax(1, args.single_dt, 1, max(1, args.repeat - 1))
         results.append(row)
@@ -154,8 +166,8 @@ def main(argv=None) -> int:
     for B in args.numpy_batch:
         row = bench_numpy(B, args.dt, samples=200 if B <= 64 else 20)
         results.append(row)
-        jax_row = next((r for r in results if r["impl"] == "jax" and r["batch"] == B
-                        and r["dt"] == args.dt), None)
+        jax_row = max((r for r in results if r["impl"] == "jax" and r["batch"] == B
+                       and r["dt"] == args.dt), key=lambda r: r["trial_steps_per_s"], default=None)
         ratio = f", jax/numpy = {jax_row['trial_steps_per_s'] / row['trial_steps_per_s']:.0f}x" if jax_row else ""
         print(f"numpy B={B:5d}: {row['trial_steps_per_s']:.3e} trial-steps/s{ratio}", file=sys.stderr)
     paper_s = paper_table(args.paper_dt) if args.paper_dt else None

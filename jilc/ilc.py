@@ -39,6 +39,7 @@ from . import _linalg as la
 from . import dynamics as dyn
 from .reference import desired as paper_desired
 from .reference import disturbance as paper_disturbance
+from .parallel import Placement, choose_devices
 from .robot import Robot, validate_robot
 
 __all__ = [
@@ -141,6 +142,7 @@ class _Params(NamedTuple):
     q_max: tuple  # n x (B,)
     disturbance_scale: jax.Array  # (B,)
     guard: jax.Array  # (B,) divergence guard on |q|, |q'|
+    on: jax.Array  # () bool, always True: a run-time predicate for the fusion barriers
 
 
 class _TrialStats(NamedTuple):
@@ -223,7 +225,7 @@ def _make_trial(st: _Static):
     def acceleration(p, u_j, t, q, qd):
         """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q)."""
         q_d, qd_d, qdd_d, eta = signals(t)
-        on = p.eps[0] > -1.0  # always true, but only known at run time
+        on = p.on  # always true, but only known at run time
         bar = (lambda tree: _barrier(tree, on)) if st.fusion_barriers else (lambda tree: tree)
         trig = bar([(jnp.cos(qi), jnp.sin(qi)) for qi in q])
         links = bar(dyn._kinematics(robot, q, trig))
@@ -573,6 +575,7 @@ def prepare(
         q_min=tuple(jnp.asarray(q_min[:, i]) for i in range(n)),
         q_max=tuple(jnp.asarray(q_max[:, i]) for i in range(n)),
         disturbance_scale=jnp.asarray(scale_b), guard=jnp.asarray(guard_b),
+        on=jnp.asarray(True),
     )
 
     return Batch(st=st, p=p, algorithms=tuple(algos), gains=Gains(*mats), eps=eps_b, mu=mu_b,
@@ -658,6 +661,7 @@ def run_ilc(
     progress: Callable | None = None,
     checkpoint: Callable | None = None,
     resume_from: dict | None = None,
+    devices: int | None = None,
     reference: Callable = paper_desired,
     disturbance: Callable = paper_disturbance,
 ) -> IlcResult:
@@ -689,6 +693,8 @@ def run_ilc(
         histories so far); saving it lets an interrupted run resume.
       resume_from: such a state; the run continues at iteration ``next_k`` and
         ends with exactly the results of an uninterrupted run.
+      devices: how many devices the batch axis is sharded over; default all of
+        them for batches of at least ``jilc.parallel.SHARD_BATCH`` runs, else one.
       reference, disturbance: functions of time returning (q_d, q'_d, q''_d) and eta,
         each of shape (..., n).
 
@@ -703,8 +709,10 @@ def run_ilc(
     batch = prepare(robot, estimate, gains, algorithm, dt=dt, substeps=substeps, eps=eps, mu=mu,
                     bounds=bounds, disturbance_scale=disturbance_scale, T=T,
                     divergence_guard=divergence_guard, reference=reference, disturbance=disturbance)
-    st, p, algos = batch.st, batch.p, list(batch.algorithms)
+    st, algos = batch.st, list(batch.algorithms)
     n, N, B = st.n, st.N, len(algos)
+    place = Placement(B, choose_devices(B, devices))
+    p = place.put_tree(batch.p)
 
     K = int(max_iterations)
     every = int(save_trajectories)
@@ -729,13 +737,15 @@ def run_ilc(
         if every:
             s["traj"] = np.full((B, K, len(traj_idx), n), np.nan)
     active = s["active"]
-    u = tuple(jnp.asarray(s["u"][:, :, i]) for i in range(n))
+    u = tuple(place.put(s["u"][:, :, i], fill=0.0) for i in range(n))
     for k in range(s["next_k"], K):
         if not active.any():
             break
         last = k == K - 1
-        u, stats, goal, q_k = _iteration(st, p, u, jnp.asarray(active), last, record=bool(every))
-        j_star = np.asarray(stats.j_star)
+        u, stats, goal, q_k = _iteration(st, p, u, place.put(active, fill=False), last,
+                                         record=bool(every))
+        stats = jax.tree_util.tree_map(place.take, stats)
+        j_star = stats.j_star
         idx = np.flatnonzero(active)
         s["stop_time"][idx, k] = np.where(j_star[idx] <= N, j_star[idx] * st.dt_eff, T)
         div = np.asarray(stats.diverged)
@@ -744,10 +754,10 @@ def run_ilc(
         s["max_abs_error"][idx, k] = np.asarray(stats.max_abs_error).T[idx]
         s["error_norm_max"][idx, k] = np.asarray(stats.error_norm_max)[idx]
         if every:
-            q_k = np.stack([np.asarray(x) for x in q_k], axis=-1).transpose(1, 0, 2)
+            q_k = np.stack([place.take(x) for x in q_k], axis=-1).transpose(1, 0, 2)
             s["q_last"][idx] = q_k[idx]
             s["traj"][idx, k] = q_k[idx][:, traj_idx]
-        goal = np.asarray(goal)
+        goal = place.take(goal)
         s["iterations"][idx] = k
         s["converged"] |= goal
         s["diverged"] |= div & active
@@ -757,7 +767,7 @@ def run_ilc(
             progress(k, dict(finished=int(B - active.sum()), total=B,
                              worst_error=float(np.nanmax(s["error_norm_max"][:, k])) if idx.size else 0.0))
         if checkpoint is not None:
-            s["u"] = np.stack([np.asarray(x) for x in u], axis=-1)
+            s["u"] = np.stack([place.take(x) for x in u], axis=-1)
             checkpoint(s)
     stop_time, cut, stop_joint = s["stop_time"], s["cut"], s["stop_joint"]
     max_abs, norm_max, iterations = s["max_abs_error"], s["error_norm_max"], s["iterations"]
@@ -766,10 +776,10 @@ def run_ilc(
 
     if not every:
         # The trajectory of each run's last trial: rerun it once with its final u.
-        everyone = jnp.ones((B,), bool)
+        everyone = place.put(np.ones((B,), bool), fill=False)
         u_copy = tuple(jnp.array(x) for x in u)
         _, _, _, q_traj = _iteration(st, p, u_copy, everyone, True, record=True)
-        q_last = np.stack([np.asarray(x) for x in q_traj], axis=-1).transpose(1, 0, 2)
+        q_last = np.stack([place.take(x) for x in q_traj], axis=-1).transpose(1, 0, 2)
 
     return IlcResult(
         algorithm=tuple(algos),
@@ -777,7 +787,7 @@ def run_ilc(
         converged=converged, diverged=diverged,
         stop_time=stop_time[:, :K_run], cut=cut[:, :K_run], stop_joint=stop_joint[:, :K_run],
         max_abs_error=max_abs[:, :K_run], error_norm_max=norm_max[:, :K_run],
-        u=np.stack([np.asarray(x) for x in u], axis=-1).transpose(1, 0, 2),
+        u=np.stack([place.take(x) for x in u], axis=-1).transpose(1, 0, 2),
         q=q_last,
         t=np.arange(N + 1) * st.dt_eff,
         traj=None if traj is None else traj[:, :K_run],

@@ -242,3 +242,28 @@ def test_memory_estimate_refuses_a_batch_that_cannot_fit():
     with pytest.raises(ValueError, match=r"batch: .* GiB of memory, .* GiB are available"):
         ilc.check_memory(B=10**6, N=628318, n=3, K=100)
     ilc.check_memory(B=6, N=6283, n=3, K=100)  # the paper table fits
+
+
+# --- sharding over devices ------------------------------------------------------------
+
+
+def test_sharded_batch_equals_unsharded():
+    """The batch axis sharded over 2 host devices (padded from 5 to 6 runs) gives the
+    same results as one device. `import jilc` splits the host into one device per core."""
+    import jax
+
+    assert len(jax.devices()) >= 2, "import jilc should have split the host CPU into devices"
+    sets = [jilc.paper_gains(s) for s in ("set1", "set2", "set3")]
+    gains = jilc.stack_gains([sets[0], sets[1], sets[2], sets[0], sets[1]])
+    algos = ["bea", "co", "bea", "ilc", "co"]
+    kw = dict(dt=DT, max_iterations=5, save_trajectories=100)
+    one = jilc.run_ilc(ROBOT, ESTIMATE, gains, algos, devices=1, **kw)
+    two = jilc.run_ilc(ROBOT, ESTIMATE, gains, algos, devices=2, **kw)
+    np.testing.assert_array_equal(two.iterations, one.iterations)
+    np.testing.assert_array_equal(two.cut, one.cut)
+    np.testing.assert_array_equal(two.stop_joint, one.stop_joint)
+    for field in ("stop_time", "max_abs_error", "error_norm_max", "u", "q", "traj"):
+        np.testing.assert_allclose(getattr(two, field), getattr(one, field), rtol=BATCH_RTOL,
+                                   atol=1e-12, err_msg=field)
+    with pytest.raises(ValueError, match="devices"):
+        jilc.run_ilc(ROBOT, ESTIMATE, gains, algos, devices=99, **kw)

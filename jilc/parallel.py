@@ -1,0 +1,66 @@
+"""Placing a batch on devices: the batch axis (always last) sharded over a 1-D mesh.
+
+On CPU, JAX sees one device unless XLA is told to split the host
+(``--xla_force_host_platform_device_count``, which ``import jilc`` sets to the
+number of cores unless XLA_FLAGS already names it or JILC_HOST_DEVICES says
+otherwise). Every run of a batch is independent, so sharding the batch axis needs
+no communication; a batch whose size is not a multiple of the device count is
+padded with copies of its last run, kept inactive, and the padding is dropped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+__all__ = ["SHARD_BATCH", "choose_devices", "Placement"]
+
+SHARD_BATCH = 64  # smaller batches run on one device (per-step overhead dominates there)
+
+
+def choose_devices(batch: int, devices: int | None = None) -> int:
+    """How many devices a batch runs on: ``devices``, or all of them for large batches."""
+    available = len(jax.devices())
+    if devices is None:
+        return available if batch >= SHARD_BATCH else 1
+    if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= available):
+        raise ValueError(f"devices: must be an integer in [1, {available}], got {devices!r}")
+    return int(devices)
+
+
+class Placement:
+    """Pads the batch axis to a multiple of the device count and shards it."""
+
+    def __init__(self, batch: int, devices: int = 1):
+        self.batch = batch
+        self.devices = devices
+        self.padded = int(math.ceil(batch / devices) * devices)
+        self.mesh = Mesh(np.asarray(jax.devices()[:devices]), ("b",)) if devices > 1 else None
+
+    def _sharding(self, ndim: int):
+        spec = PartitionSpec(*([None] * (ndim - 1) + ["b"])) if ndim else PartitionSpec()
+        return NamedSharding(self.mesh, spec)
+
+    def put(self, x, fill=None):
+        """Pad the last axis (with ``fill``, or copies of the last run) and place it."""
+        x = jnp.asarray(x)
+        extra = self.padded - self.batch
+        if x.ndim and extra:
+            tail = (jnp.full(x.shape[:-1] + (extra,), fill, x.dtype) if fill is not None
+                    else jnp.repeat(x[..., -1:], extra, axis=-1))
+            x = jnp.concatenate([x, tail], axis=-1)
+        if self.mesh is None:
+            return x
+        return jax.device_put(x, self._sharding(x.ndim))
+
+    def put_tree(self, tree):
+        return jax.tree_util.tree_map(self.put, tree)
+
+    def take(self, x) -> np.ndarray:
+        """Back to the host, padding dropped."""
+        x = np.asarray(x)
+        return x[..., : self.batch] if x.ndim else x
