@@ -184,6 +184,13 @@ def build_experiment(cfg: dict) -> Experiment:
 
     grid = cfg.get("grid") or {}
     if grid.get("enabled"):
+        runs = len(algorithms)
+        for axis in ("x", "y"):
+            runs *= _number(grid, f"{axis}.num", low=1, integer=True)
+        try:  # before any per-run array is built
+            _ilc.check_memory(runs, int(round(T / dt)), n, max_iterations)
+        except ValueError as err:
+            raise ConfigError(f"grid: {err}") from None
         gains, labels, algos, axes = _grid_runs(cfg, grid, algorithms, n, fb, lr)
     else:
         names = _key(cfg, "gain_sets")

@@ -195,6 +195,12 @@ def test_notebook_executes(tmp_path):
 # --- reliability: NaN in the config, failed sweep jobs, SIGTERM and resume ------------
 
 
+def test_a_grid_too_large_for_memory_is_refused_before_it_is_built():
+    cfg = _compose(["grid=kp_lp", "grid.x.num=100000", "grid.y.num=100000"])
+    with pytest.raises(ConfigError, match=r"grid: batch: .* GiB of memory, .* GiB are available"):
+        build_experiment(cfg)
+
+
 def test_nan_anywhere_in_the_config_is_a_config_error():
     cfg = _compose(["robot.gravity=[0,0,nan]"])
     with pytest.raises(ConfigError, match=r"robot\.gravity\[2\]: NaN or inf"):
