@@ -56,8 +56,9 @@ __all__ = [
 ALGORITHMS = ("ilc", "bea", "co")  # index = the code carried per run
 _ILC, _BEA, _CO = 0, 1, 2
 # From this batch size on, stage intermediates are materialised (see _barrier):
-# measured 2.6x faster at B = 1024, 2.7x slower at B = 1 (per-conditional overhead).
-BARRIER_BATCH = 16
+# measured 2.6x faster at B = 1024 and 2.7x faster at B = 64, 3x slower at B = 1 and
+# 1.2x slower at B = 16 (per-conditional overhead); the crossover lies between 16 and 32.
+BARRIER_BATCH = 24
 
 
 class Gains(NamedTuple):
