@@ -216,6 +216,14 @@ def test_a_failed_sweep_job_does_not_stop_the_sweep_or_its_aggregation(tmp_path)
     assert {r["status"] for r in rows} == {"ok", "failed"}
     failed = [r for r in rows if r["status"] == "failed"]
     assert len(failed) == 1 and "ilc.eps" in failed[0]["error"]
+    # rerunning the same multirun with resume=true skips the job whose results are complete
+    done = next(p for p in sweep_dir.iterdir() if (p / "summary.json").exists())
+    before = (done / "summary.json").stat().st_mtime_ns
+    again = _cli(["-m", *COARSE, "output.figures=false", "gain_sets=[set1]", "ilc.eps=0.3,-1",
+                  f"hydra.sweep.dir={sweep_dir}", "resume=true"], cwd=tmp_path)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert again.stdout.count("complete, skipped") == 1
+    assert (done / "summary.json").stat().st_mtime_ns == before
 
 
 def _slow_job(run_dir):

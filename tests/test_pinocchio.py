@@ -214,10 +214,10 @@ def test_comparison_detects_a_small_model_error():
         assert rel_diff(ours[quantity][:20], ref[quantity]) > 100 * RTOL, quantity
 
 
-def test_zz_print_summary():
-    """One line per quantity: the worst max relative difference over robots."""
-    if not MAX_REL_DIFF:
-        pytest.skip("no comparison ran")
+@pytest.fixture(scope="module", autouse=True)
+def _print_summary():
+    """After the module: one line per quantity, the worst max relative difference."""
+    yield
     print()
     for quantity in QUANTITIES:
         errs = {name: e for (name, q), e in MAX_REL_DIFF.items() if q == quantity}
