@@ -309,8 +309,15 @@ def _make_trial(st: _Static):
             cut = alive & cut & finite
             diverged = alive & ~cut & ~(finite & within)
             # Stop cause: BEA -> joint of largest |e_i|; CO -> lowest-index joint outside.
-            bea_joint = jnp.argmax(jnp.stack(abs_e), axis=0).astype(jnp.int32)
-            co_joint = jnp.argmax(jnp.stack(outside), axis=0).astype(jnp.int32)
+            # (argmax by a where-chain: no stacking in the hot path; first index on ties)
+            bea_joint, largest = jnp.zeros_like(j, shape=alive.shape), abs_e[0]
+            for i in range(1, n):
+                bigger = abs_e[i] > largest
+                bea_joint = jnp.where(bigger, i, bea_joint)
+                largest = jnp.where(bigger, abs_e[i], largest)
+            co_joint = jnp.zeros_like(bea_joint)
+            for i in reversed(range(n)):
+                co_joint = jnp.where(outside[i], i, co_joint)
             joint = jnp.where(p.algorithm == _BEA, bea_joint, co_joint)
 
             # Error statistics over the measured samples 0..j* (the violating sample
