@@ -142,6 +142,35 @@ def unstack_vector(a, n: int) -> list:
     return [a[..., i] for i in range(n)]
 
 
+def spd_solve(A: Sequence[Sequence], b: Sequence) -> list:
+    """Solve A x = b for a symmetric positive-definite A (nested entries, lower triangle read).
+
+    n <= 3: the adjugate (Cramer's rule), one division and no square root. Besides
+    being cheaper, this matters for XLA on CPU, which keeps every division and
+    square root with several users out of its consumers' fusions (one extra kernel
+    each, recomputing its inputs). Larger n: :func:`cholesky_solve`.
+    """
+    n = len(b)
+    if n > 3:
+        return cholesky_solve(A, b)
+    if n == 1:
+        return [b[0] / A[0][0]]
+    if n == 2:
+        a, c, d = A[0][0], A[1][0], A[1][1]
+        r = 1.0 / sub(mul(a, d), mul(c, c))
+        return [mul(sub(mul(d, b[0]), mul(c, b[1])), r), mul(sub(mul(a, b[1]), mul(c, b[0])), r)]
+    a, bb, c, d, e, f = A[0][0], A[1][0], A[2][0], A[1][1], A[2][1], A[2][2]
+    c00 = sub(mul(d, f), mul(e, e))
+    c01 = sub(mul(c, e), mul(bb, f))
+    c02 = sub(mul(bb, e), mul(c, d))
+    c11 = sub(mul(a, f), mul(c, c))
+    c12 = sub(mul(bb, c), mul(a, e))
+    c22 = sub(mul(a, d), mul(bb, bb))
+    r = 1.0 / total([mul(a, c00), mul(bb, c01), mul(c, c02)])
+    adj = ((c00, c01, c02), (c01, c11, c12), (c02, c12, c22))
+    return [mul(dot(row, b), r) for row in adj]
+
+
 def cholesky_solve(A: Sequence[Sequence], b: Sequence) -> list:
     """Solve A x = b for a symmetric positive-definite n x n A (nested entries).
 

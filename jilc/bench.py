@@ -45,7 +45,9 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
 
     robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
     gains, algos = _batch(B)
-    batch = ilc.prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps)
+    # eps (and so the CO box) so wide that no trial is cut: every run computes all
+    # N + 1 samples, and the trial's early termination cannot inflate the count.
+    batch = ilc.prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps, eps=1e3)
     st = batch.st
     N = st.N
     place = Placement(B, choose_devices(B, devices))
@@ -53,7 +55,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     active = place.put(np.ones((B,), bool), fill=False)
 
     def fresh_u():
-        return tuple(place.put(jnp.zeros((N + 1, B)), fill=0.0) for _ in range(st.n))
+        return tuple(place.put(jnp.zeros((st.samples, B)), fill=0.0) for _ in range(st.n))
 
     t0 = time.perf_counter()
     lowered = ilc._iteration.lower(st, p, fresh_u(), active, False)
@@ -69,6 +71,9 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
         out = compiled(p, u, active, False)
         jax.block_until_ready(out)
         best = min(best, time.perf_counter() - t0)
+    j_star = place.take(out[1].j_star)
+    if not np.all(j_star == N + 1):
+        raise RuntimeError(f"bench: {int(np.sum(j_star != N + 1))} of {B} trials were cut; the count would be wrong")
     steps = B * (N + 1)
     return dict(impl="jax", batch=B, dt=dt, substeps=substeps, dtype="float64",
                 devices=place.devices, trial_steps_per_s=steps / best,

@@ -9,7 +9,8 @@ axes (a batch of robots) or none.
 
 Costs per call, n joints: n sin/cos pairs (kinematics), the mass matrix from the
 link Jacobians, the bias forces by one recursive Newton-Euler pass (no autodiff),
-one unrolled Cholesky solve (n square roots, n divisions). The Christoffel form
+one linear solve (the adjugate for n <= 3: one division; else an unrolled
+Cholesky: n square roots, n divisions). The Christoffel form
 (2.2), which needs autodiff, is kept apart as an independent check.
 """
 
@@ -231,7 +232,7 @@ def _forward_dynamics(robot: Robot, q: list, qd: list, tau: list) -> list:
     bias = _rnea(robot, links, qd, None, gravity=True)
     fric = _friction(robot, qd)
     rhs = [la.sub(la.sub(t, b), f) for t, b, f in zip(tau, bias, fric)]
-    return la.cholesky_solve(_mass_matrix(robot, links), rhs)
+    return la.spd_solve(_mass_matrix(robot, links), rhs)
 
 
 def forward_dynamics(robot: Robot, q, qd, tau) -> jax.Array:

@@ -55,10 +55,10 @@ __all__ = [
 
 ALGORITHMS = ("ilc", "bea", "co")  # index = the code carried per run
 _ILC, _BEA, _CO = 0, 1, 2
-# From this batch size on, stage intermediates are materialised (see _barrier):
-# measured 2.6x faster at B = 1024 and 2.7x faster at B = 64, 3x slower at B = 1 and
-# 1.2x slower at B = 16 (per-conditional overhead); the crossover lies between 16 and 32.
-BARRIER_BATCH = 24
+# Samples per chunk of a trial's scan: a trial ends at the first chunk boundary at
+# which no run of the batch is alive, so a cut trial costs at most this many extra
+# samples (and the sample axis on device is N + 1 rounded up to whole chunks).
+CHUNK = 256
 
 
 class Gains(NamedTuple):
@@ -143,7 +143,6 @@ class _Params(NamedTuple):
     q_max: tuple  # n x (B,)
     disturbance_scale: jax.Array  # (B,)
     guard: jax.Array  # (B,) divergence guard on |q|, |q'|
-    on: jax.Array  # () bool, always True: a run-time predicate for the fusion barriers
 
 
 class _TrialStats(NamedTuple):
@@ -178,30 +177,66 @@ class _Static:
     substeps: int
     shared_kinematics: bool
     diagonal_gains: bool  # every gain matrix of every run is diagonal
-    fusion_barriers: bool  # materialise stage intermediates (pays off for large batches)
+    tie: bool  # multi-output fusion of each stage (_tie); False only to measure its effect
+    chunk: int  # samples per chunk of the trial's scan (a trial stops at the first chunk with no run alive)
     robot: _Frozen
     estimate: _Frozen
     reference: Callable
     disturbance: Callable
 
+    @property
+    def samples(self) -> int:
+        """Length of the on-device sample axis: N + 1 rounded up to whole chunks."""
+        return -(-(self.N + 1) // self.chunk) * self.chunk
 
-def _barrier(tree, flag):
-    """Materialise the array leaves of ``tree`` (constants pass through unchanged).
 
-    XLA's CPU fusion duplicates producers into every consumer fusion; across a
-    whole chain's dynamics that recomputes the kinematics once per output entry
-    (measured: 318 batch-sized sin/cos where 24 are needed). An identity
-    ``lax.cond`` on a runtime-true predicate cannot be fused through, so every
-    intermediate before it is computed once. (``lax.optimization_barrier`` is
-    removed by the CPU pipeline before fusion and does not help.)
+def pad_samples(st: _Static, arrays) -> tuple:
+    """Pad each (N+1, ...) array of ``arrays`` with zero samples to (st.samples, ...)."""
+    return tuple(jnp.pad(jnp.asarray(a), [(0, st.samples - a.shape[0])] + [(0, 0)] * (a.ndim - 1))
+                 for a in arrays)
+
+
+def _tie(tree):
+    """Compute the array leaves of ``tree`` in one multi-output fusion and materialise them.
+
+    XLA's CPU backend has no multi-output loop fusion: every value consumed by
+    several fusions is either recomputed in each of them (its whole producer
+    graph, e.g. a chain's kinematics once per output entry) or becomes a fusion of
+    its own. A variadic ``reduce`` is the one op whose fusion has several outputs,
+    so the leaves go through an exact identity reduction: each is padded with a
+    row of -0.0 (False, 0) along a new axis and summed (or-ed) over it. Shared
+    subexpressions are then computed once per element, and the leaves are
+    written to memory once. (``lax.optimization_barrier`` is removed on CPU before
+    fusion; a ``lax.cond`` costs a control-flow call per use.)
     """
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     idx = [i for i, x in enumerate(leaves) if not la.is_const(x)]
-    kept = jax.lax.cond(flag, lambda xs: xs, lambda xs: [jnp.zeros_like(x) for x in xs],
-                        [leaves[i] for i in idx])
-    for i, x in zip(idx, kept):
+    if not idx:
+        return tree
+    shape = jnp.broadcast_shapes(*(jnp.shape(leaves[i]) for i in idx))
+    ops, inits = [], []
+    for i in idx:
+        x = jnp.broadcast_to(leaves[i], shape)
+        zero = jnp.array(False if x.dtype == jnp.bool_ else (-0.0 if jnp.issubdtype(x.dtype, jnp.floating) else 0), x.dtype)
+        ops.append(jax.lax.pad(x[None], zero, [(0, 1, 0)] + [(0, 0, 0)] * len(shape)))
+        inits.append(zero)
+
+    def identity_sum(a, b):
+        return tuple((x | y) if x.dtype == jnp.bool_ else x + y for x, y in zip(a, b))
+
+    outs = jax.lax.reduce(ops, inits, identity_sum, (0,))
+    for i, x in zip(idx, outs):
         leaves[i] = x
     return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+def _lower(M):
+    return [[M[i][j] for j in range(i + 1)] for i in range(len(M))]
+
+
+def _symmetric(low):
+    n = len(low)
+    return [[low[i][j] if j <= i else low[j][i] for j in range(n)] for i in range(n)]
 
 
 def _mat(M, x, diagonal: bool = False):
@@ -223,16 +258,20 @@ def _make_trial(st: _Static):
 
     robot, estimate = st.robot.robot, st.estimate.robot
 
-    def acceleration(p, u_j, t, q, qd):
-        """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q)."""
+    def acceleration(p, u_j, t, q, qd, keep_Ahat=False):
+        """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q).
+
+        Everything up to the linear solve is one multi-output fusion (``_tie``):
+        kinematics, A(q), Ahat(q), the RNEA bias forces and the control are
+        computed once per sample and stage, and only A, the right-hand side (and
+        Ahat, when the learning update needs it) are materialised.
+        """
         q_d, qd_d, qdd_d, eta = signals(t)
-        on = p.on  # always true, but only known at run time
-        bar = (lambda tree: _barrier(tree, on)) if st.fusion_barriers else (lambda tree: tree)
-        trig = bar([(jnp.cos(qi), jnp.sin(qi)) for qi in q])
-        links = bar(dyn._kinematics(robot, q, trig))
-        links_hat = links if st.shared_kinematics else bar(dyn._kinematics(estimate, q, trig))
-        A = bar(dyn._mass_matrix(robot, links))
-        Ahat = bar(dyn._mass_matrix(estimate, links_hat))
+        trig = [(jnp.cos(qi), jnp.sin(qi)) for qi in q]
+        links = dyn._kinematics(robot, q, trig)
+        links_hat = links if st.shared_kinematics else dyn._kinematics(estimate, q, trig)
+        A = dyn._mass_matrix(robot, links)
+        Ahat = dyn._mass_matrix(estimate, links_hat)
         e = [q_d[i] - q[i] for i in range(n)]
         ed = [qd_d[i] - qd[i] for i in range(n)]
         Kp_e, Kv_ed = _mat(p.Kp, e, st.diagonal_gains), _mat(p.Kv, ed, st.diagonal_gains)
@@ -240,7 +279,13 @@ def _make_trial(st: _Static):
         bias = dyn._rnea(robot, links, qd, None, gravity=True)
         fric = dyn._friction(robot, qd)
         rhs = [u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i] for i in range(n)]
-        qdd = bar(la.cholesky_solve(A, rhs))
+        if st.tie:
+            A_low, rhs, Ahat_low = _tie((_lower(A), rhs, _lower(Ahat) if keep_Ahat else None))
+            A = _symmetric(A_low)
+            Ahat = _symmetric(Ahat_low) if keep_Ahat else None
+        qdd = la.spd_solve(A, rhs)
+        if st.tie:
+            qdd = _tie(qdd)
         return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
 
     def rk4(p, u_j, t, q, qd, k1):
@@ -287,8 +332,9 @@ def _make_trial(st: _Static):
             j, u_j = xs
             u_j = list(u_j)
             t = j * st.dt_eff
-            q, qd, alive = c["q"], c["qd"], c["alive"]
-            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(p, u_j, t, q, qd)
+            q, qd = c["q"], c["qd"]
+            alive = c["alive"] & (j <= st.N)  # samples past N only pad the last chunk
+            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(p, u_j, t, q, qd, keep_Ahat=True)
 
             # Constraint check on the sampled state x_j (SPEC section 3).
             abs_e = [jnp.abs(ei) for ei in e]
@@ -332,6 +378,7 @@ def _make_trial(st: _Static):
             j_star = jnp.where(stopped, j, c["j_star"])
             stop_joint = jnp.where(cut, joint, c["stop_joint"])
             alive = alive & ~stopped
+            still = c["alive"] & ~stopped
 
             # Learning update (3.2) with L = Ahat, only for samples j < j*.
             Lv_ed = _mat(p.Lv, ed, st.diagonal_gains)
@@ -344,15 +391,41 @@ def _make_trial(st: _Static):
             c = dict(
                 q=[jnp.where(alive, q_new[i], q[i]) for i in range(n)],
                 qd=[jnp.where(alive, qd_new[i], qd[i]) for i in range(n)],
-                alive=alive, j_star=j_star, stop_joint=stop_joint,
+                alive=still, j_star=j_star, stop_joint=stop_joint,
                 max_abs=max_abs, norm_max=norm_max, diverged=c["diverged"] | diverged,
                 q_rec=q_rec,
             )
             out = (u_next, tuple(q_rec)) if record else (u_next, None)
+            if st.tie:  # everything the sample emits, in one fusion
+                c, out = _tie((c, out))
             return c, out
 
-        js = jnp.arange(st.N + 1, dtype=jnp.int32)
-        c, (u_next, q_traj) = jax.lax.scan(body, init, (js, u))
+        # Masked early termination: the scan runs chunk by chunk inside a while loop
+        # that stops once no run is alive (every run cut, diverged or inactive).
+        # Samples never reached keep u_k (no learning at or after j*, SPEC 3).
+        C = st.chunk
+
+        def more(state):
+            k, c, _, _ = state
+            return (k < st.samples // C) & jnp.any(c["alive"])
+
+        def chunk(state):
+            k, c, u_next, traj = state
+            start = k * C
+            js = start + jnp.arange(C, dtype=jnp.int32)
+            u_c = tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u)
+            c, (u_c, q_c) = jax.lax.scan(body, c, (js, u_c))
+            u_next = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(u_next, u_c))
+            if record:
+                traj = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(traj, q_c))
+            return k + 1, c, u_next, traj
+
+        traj0 = tuple(jnp.zeros_like(x) for x in u) if record else None
+        k_end, c, u_next, q_traj = jax.lax.while_loop(
+            more, chunk, (jnp.asarray(0, jnp.int32), init, tuple(jnp.copy(x) for x in u), traj0))
+        if record:  # after the last chunk run, the recorded position stays frozen
+            rows = jnp.arange(st.samples)[:, None]
+            q_traj = tuple(jnp.where(rows >= k_end * C, c["q_rec"][i], q_traj[i]) for i in range(n))
         stats = _TrialStats(
             j_star=c["j_star"], stop_joint=c["stop_joint"],
             max_abs_error=jnp.stack(c["max_abs"]), error_norm_max=c["norm_max"],
@@ -572,7 +645,7 @@ def prepare(
         n=n, N=N, dt_eff=T / N, substeps=int(substeps),
         shared_kinematics=_same_kinematics(robot, estimate),
         diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
-        fusion_barriers=B >= BARRIER_BATCH,
+        tie=True, chunk=min(CHUNK, N + 1),
         robot=_Frozen(robot), estimate=_Frozen(estimate),
         reference=reference, disturbance=disturbance,
     )
@@ -583,7 +656,6 @@ def prepare(
         q_min=tuple(jnp.asarray(q_min[:, i]) for i in range(n)),
         q_max=tuple(jnp.asarray(q_max[:, i]) for i in range(n)),
         disturbance_scale=jnp.asarray(scale_b), guard=jnp.asarray(guard_b),
-        on=jnp.asarray(True),
     )
 
     return Batch(st=st, p=p, algorithms=tuple(algos), gains=Gains(*mats), eps=eps_b, mu=mu_b,
@@ -745,7 +817,9 @@ def run_ilc(
         if every:
             s["traj"] = np.full((B, K, len(traj_idx), n), np.nan)
     active = s["active"]
-    u = tuple(place.put(s["u"][:, :, i], fill=0.0) for i in range(n))
+    pad = ((0, st.samples - (N + 1)), (0, 0))
+    u = tuple(place.put(np.pad(s["u"][:, :, i], pad), fill=0.0) for i in range(n))
+    host = lambda x: place.take(x)[: N + 1]  # device (samples, B) -> host (N+1, B)
     for k in range(s["next_k"], K):
         if not active.any():
             break
@@ -762,7 +836,7 @@ def run_ilc(
         s["max_abs_error"][idx, k] = np.asarray(stats.max_abs_error).T[idx]
         s["error_norm_max"][idx, k] = np.asarray(stats.error_norm_max)[idx]
         if every:
-            q_k = np.stack([place.take(x) for x in q_k], axis=-1).transpose(1, 0, 2)
+            q_k = np.stack([host(x) for x in q_k], axis=-1).transpose(1, 0, 2)
             s["q_last"][idx] = q_k[idx]
             s["traj"][idx, k] = q_k[idx][:, traj_idx]
         goal = place.take(goal)
@@ -775,7 +849,7 @@ def run_ilc(
             progress(k, dict(finished=int(B - active.sum()), total=B,
                              worst_error=float(np.nanmax(s["error_norm_max"][:, k])) if idx.size else 0.0))
         if checkpoint is not None:
-            s["u"] = np.stack([place.take(x) for x in u], axis=-1)
+            s["u"] = np.stack([host(x) for x in u], axis=-1)
             checkpoint(s)
     stop_time, cut, stop_joint = s["stop_time"], s["cut"], s["stop_joint"]
     max_abs, norm_max, iterations = s["max_abs_error"], s["error_norm_max"], s["iterations"]
@@ -787,7 +861,7 @@ def run_ilc(
         everyone = place.put(np.ones((B,), bool), fill=False)
         u_copy = tuple(jnp.array(x) for x in u)
         _, _, _, q_traj = _iteration(st, p, u_copy, everyone, True, record=True)
-        q_last = np.stack([place.take(x) for x in q_traj], axis=-1).transpose(1, 0, 2)
+        q_last = np.stack([host(x) for x in q_traj], axis=-1).transpose(1, 0, 2)
 
     return IlcResult(
         algorithm=tuple(algos),
@@ -795,7 +869,7 @@ def run_ilc(
         converged=converged, diverged=diverged,
         stop_time=stop_time[:, :K_run], cut=cut[:, :K_run], stop_joint=stop_joint[:, :K_run],
         max_abs_error=max_abs[:, :K_run], error_norm_max=norm_max[:, :K_run],
-        u=np.stack([place.take(x) for x in u], axis=-1).transpose(1, 0, 2),
+        u=np.stack([host(x) for x in u], axis=-1).transpose(1, 0, 2),
         q=q_last,
         t=np.arange(N + 1) * st.dt_eff,
         traj=None if traj is None else traj[:, :K_run],

@@ -7,7 +7,7 @@ import sys
 
 def test_bench_json_schema():
     proc = subprocess.run(
-        [sys.executable, "-m", "jilc.bench", "--batch", "2", "--dt", "0.1", "--single-dt", "0",
+        [sys.executable, "-m", "jilc.bench", "--batch", "2", "--dt", "0.01", "--single-dt", "0",
          "--paper-dt", "0", "--numpy-batch", "2", "--repeat", "1", "--json"],
         capture_output=True, text=True, timeout=600,
     )

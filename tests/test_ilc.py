@@ -86,11 +86,11 @@ def _trial_from(algorithm, u):
     import jax.numpy as jnp
 
     res_p, st = _params_and_static([algorithm])
-    u_t = tuple(jnp.asarray(u[:, i:i + 1]) for i in range(3))
+    u_t = ilc.pad_samples(st, [u[:, i:i + 1] for i in range(3)])
     u_next, stats, goal, q = ilc._iteration(st, res_p, u_t, jnp.ones((1,), bool), False, record=True)
     return dict(
         j_star=np.asarray(stats.j_star), stop_joint=np.asarray(stats.stop_joint),
-        u_next=np.stack([np.asarray(x)[:, 0] for x in u_next], axis=-1),
+        u_next=np.stack([np.asarray(x)[: st.N + 1, 0] for x in u_next], axis=-1),
     )
 
 
@@ -267,3 +267,61 @@ def test_sharded_batch_equals_unsharded():
                                    atol=1e-12, err_msg=field)
     with pytest.raises(ValueError, match="devices"):
         jilc.run_ilc(ROBOT, ESTIMATE, gains, algos, devices=99, **kw)
+
+
+# --- the trial's structure: chunked early termination and the fusion tie -----------
+
+
+def _iteration_outputs(st, p, u):
+    import jax.numpy as jnp
+
+    u_t = ilc.pad_samples(st, [np.repeat(u[:, i:i + 1], len(p.eps), axis=1) for i in range(3)])
+    u_next, stats, goal, q = ilc._iteration(st, p, u_t, jnp.ones(p.eps.shape, bool), False, record=True)
+    cut = st.N + 1
+    return dict(u_next=np.stack([np.asarray(x)[:cut] for x in u_next]),
+                q=np.stack([np.asarray(x)[:cut] for x in q]),
+                **{f: np.asarray(getattr(stats, f)) for f in stats._fields})
+
+
+def test_early_termination_by_chunks_equals_the_full_scan():
+    """A batch whose every trial is cut early stops at the first chunk with no run
+    alive; u_{k+1}, the recorded positions and the statistics equal a one-chunk scan
+    of all N + 1 samples."""
+    import dataclasses
+
+    p, st = _params_and_static(["bea", "co", "bea"], eps=0.05)
+    u = np.zeros((N + 1, 3))
+    u[200, 2] = 1e3  # the CO run is pushed out of its box at sample 201
+    full = _iteration_outputs(dataclasses.replace(st, chunk=N + 1), p, u)
+    assert np.all(full["j_star"] <= 201), full["j_star"]  # every run stops early
+    for chunk in (16, 37, st.chunk):
+        short = _iteration_outputs(dataclasses.replace(st, chunk=chunk), p, u)
+        for key in full:
+            np.testing.assert_array_equal(short[key], full[key], err_msg=f"chunk={chunk}: {key}")
+
+
+def test_multi_output_fusion_tie_is_an_identity():
+    """The variadic-reduce tie changes how XLA fuses the trial, not what it computes."""
+    import dataclasses
+
+    p, st = _params_and_static(["bea", "co", "ilc"])
+    u = np.random.default_rng(3).normal(size=(N + 1, 3))
+    tied = _iteration_outputs(st, p, u)
+    plain = _iteration_outputs(dataclasses.replace(st, tie=False), p, u)
+    for key in tied:
+        np.testing.assert_allclose(tied[key], plain[key], rtol=1e-12, atol=1e-12 * np.abs(plain[key]).max(),
+                                   err_msg=key)
+    assert st.tie
+
+
+def test_tie_keeps_every_leaf_exactly():
+    import jax.numpy as jnp
+
+    tree = dict(a=jnp.array([-0.0, 1.5, np.inf, np.nan]), b=jnp.array([True, False, True, False]),
+                c=jnp.array([3, -2, 0, 7], jnp.int32), d=2.0)
+    out = ilc._tie(tree)
+    assert out["d"] == 2.0
+    np.testing.assert_array_equal(np.signbit(out["a"]), np.signbit(tree["a"]))
+    for key in "abc":
+        assert out[key].dtype == tree[key].dtype
+        np.testing.assert_array_equal(out[key], tree[key])
