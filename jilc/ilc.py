@@ -258,15 +258,17 @@ def _make_trial(st: _Static):
 
     robot, estimate = st.robot.robot, st.estimate.robot
 
-    def acceleration(p, u_j, t, q, qd, keep_Ahat=False):
+    def acceleration(p, u_j, sig, q, qd, keep_Ahat=False):
         """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q).
+
+        ``sig`` holds the reference and disturbance at the stage time, ``signals(t)``.
 
         Everything up to the linear solve is one multi-output fusion (``_tie``):
         kinematics, A(q), Ahat(q), the RNEA bias forces and the control are
         computed once per sample and stage, and only A, the right-hand side (and
         Ahat, when the learning update needs it) are materialised.
         """
-        q_d, qd_d, qdd_d, eta = signals(t)
+        q_d, qd_d, qdd_d, eta = sig  # signals(t) of the stage time
         trig = [(jnp.cos(qi), jnp.sin(qi)) for qi in q]
         links = dyn._kinematics(robot, q, trig)
         links_hat = links if st.shared_kinematics else dyn._kinematics(estimate, q, trig)
@@ -288,21 +290,23 @@ def _make_trial(st: _Static):
             qdd = _tie(qdd)
         return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
 
-    def rk4(p, u_j, t, q, qd, k1):
-        """``substeps`` classic RK4 steps from t; ``k1`` is the first stage's q''."""
+    def rk4(p, u_j, sig, q, qd, k1):
+        """``substeps`` classic RK4 steps from t_j; ``k1`` is the first stage's q''.
+
+        ``sig[m]`` are the signals at t_j + m h / 2, m = 0 .. 2 substeps.
+        """
         for s in range(st.substeps):
-            ts = t + s * h
-            a1 = k1 if s == 0 else acceleration(p, u_j, ts, q, qd)[0]
+            a1 = k1 if s == 0 else acceleration(p, u_j, sig[2 * s], q, qd)[0]
             v1 = qd
             q2 = [q[i] + 0.5 * h * v1[i] for i in range(n)]
             v2 = [qd[i] + 0.5 * h * a1[i] for i in range(n)]
-            a2 = acceleration(p, u_j, ts + 0.5 * h, q2, v2)[0]
+            a2 = acceleration(p, u_j, sig[2 * s + 1], q2, v2)[0]
             q3 = [q[i] + 0.5 * h * v2[i] for i in range(n)]
             v3 = [qd[i] + 0.5 * h * a2[i] for i in range(n)]
-            a3 = acceleration(p, u_j, ts + 0.5 * h, q3, v3)[0]
+            a3 = acceleration(p, u_j, sig[2 * s + 1], q3, v3)[0]
             q4 = [q[i] + h * v3[i] for i in range(n)]
             v4 = [qd[i] + h * a3[i] for i in range(n)]
-            a4 = acceleration(p, u_j, ts + h, q4, v4)[0]
+            a4 = acceleration(p, u_j, sig[2 * s + 2], q4, v4)[0]
             q = [q[i] + (h / 6.0) * (v1[i] + 2.0 * (v2[i] + v3[i]) + v4[i]) for i in range(n)]
             qd = [qd[i] + (h / 6.0) * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(n)]
         return q, qd
@@ -328,13 +332,39 @@ def _make_trial(st: _Static):
             q_rec=q0,  # last measured sampled position (what the trajectory records)
         )
 
-        def body(c, xs):
+        # The carry travels packed: one float, one int and one bool array. The
+        # sample's tie writes it in one fusion and one concatenate per dtype puts it
+        # back in the loop's buffers (separate leaves cost one copy kernel each).
+        floats = (("q", n), ("qd", n), ("max_abs", n), ("norm_max", 0), ("q_rec", n))
+        ints, bools = ("j_star", "stop_joint"), ("alive", "diverged")
+
+        def pack(c):
+            rows = []
+            for key, m in floats:
+                rows += c[key] if m else [c[key]]
+            return (jnp.stack(rows), jnp.stack([c[k] for k in ints]), jnp.stack([c[k] for k in bools]))
+
+        def unpack(packed):
+            F, I, L = packed
+            c, r = {}, 0
+            for key, m in floats:
+                c[key] = [F[r + i] for i in range(m)] if m else F[r]
+                r += max(m, 1)
+            c.update({k: I[i] for i, k in enumerate(ints)})
+            c.update({k: L[i] for i, k in enumerate(bools)})
+            return c
+
+        def body(packed, xs):
+            c = unpack(packed)
             j, u_j = xs
             u_j = list(u_j)
             t = j * st.dt_eff
+            sig = [signals(t + m * (0.5 * h)) for m in range(2 * st.substeps + 1)]
+            if st.tie:  # the time-only signals of every stage, in one small fusion
+                sig = _tie(sig)
             q, qd = c["q"], c["qd"]
             alive = c["alive"] & (j <= st.N)  # samples past N only pad the last chunk
-            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(p, u_j, t, q, qd, keep_Ahat=True)
+            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(p, u_j, sig[0], q, qd, keep_Ahat=True)
 
             # Constraint check on the sampled state x_j (SPEC section 3).
             abs_e = [jnp.abs(ei) for ei in e]
@@ -387,7 +417,7 @@ def _make_trial(st: _Static):
             u_next = tuple(jnp.where(alive, u_j[i] + learn[i], u_j[i]) for i in range(n))
 
             # Integrate to t_{j+1} (zero-order hold of u_k(t_j)); frozen after j*.
-            q_new, qd_new = rk4(p, u_j, t, q, qd, qdd)
+            q_new, qd_new = rk4(p, u_j, sig, q, qd, qdd)
             c = dict(
                 q=[jnp.where(alive, q_new[i], q[i]) for i in range(n)],
                 qd=[jnp.where(alive, qd_new[i], qd[i]) for i in range(n)],
@@ -398,7 +428,7 @@ def _make_trial(st: _Static):
             out = (u_next, tuple(q_rec)) if record else (u_next, None)
             if st.tie:  # everything the sample emits, in one fusion
                 c, out = _tie((c, out))
-            return c, out
+            return pack(c), out
 
         # Masked early termination: the scan runs chunk by chunk inside a while loop
         # that stops once no run is alive (every run cut, diverged or inactive).
@@ -407,7 +437,7 @@ def _make_trial(st: _Static):
 
         def more(state):
             k, c, _, _ = state
-            return (k < st.samples // C) & jnp.any(c["alive"])
+            return (k < st.samples // C) & jnp.any(unpack(c)["alive"])
 
         def chunk(state):
             k, c, u_next, traj = state
@@ -422,7 +452,8 @@ def _make_trial(st: _Static):
 
         traj0 = tuple(jnp.zeros_like(x) for x in u) if record else None
         k_end, c, u_next, q_traj = jax.lax.while_loop(
-            more, chunk, (jnp.asarray(0, jnp.int32), init, tuple(jnp.copy(x) for x in u), traj0))
+            more, chunk, (jnp.asarray(0, jnp.int32), pack(init), tuple(jnp.copy(x) for x in u), traj0))
+        c = unpack(c)
         if record:  # after the last chunk run, the recorded position stays frozen
             rows = jnp.arange(st.samples)[:, None]
             q_traj = tuple(jnp.where(rows >= k_end * C, c["q_rec"][i], q_traj[i]) for i in range(n))
