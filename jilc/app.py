@@ -154,6 +154,9 @@ def build_experiment(cfg: dict) -> Experiment:
     T = _number(cfg, "sim.T", low=0.0, low_open=True)
     dt = _number(cfg, "sim.dt", low=0.0, low_open=True, high=T)
     substeps = _number(cfg, "sim.substeps", low=1, integer=True)
+    dtype = _key(cfg, "sim.dtype")
+    if dtype not in _ilc.DTYPES:
+        raise ConfigError(f"sim.dtype: must be one of {list(_ilc.DTYPES)}, got {dtype!r}")
     eps = _number(cfg, "ilc.eps", low=0.0, low_open=True)
     mu = _number(cfg, "ilc.mu", low=0.0, low_open=True)
     max_iterations = _number(cfg, "ilc.max_iterations", low=1, integer=True)
@@ -209,7 +212,7 @@ def build_experiment(cfg: dict) -> Experiment:
         axes = None
 
     kwargs = dict(dt=dt, substeps=substeps, max_iterations=max_iterations, eps=eps, mu=mu,
-                  bounds=bounds, disturbance_scale=scale, T=T, divergence_guard=guard)
+                  bounds=bounds, disturbance_scale=scale, T=T, divergence_guard=guard, dtype=dtype)
     return Experiment(robot, estimate, gains, tuple(algos), tuple(labels), kwargs, axes)
 
 

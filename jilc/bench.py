@@ -34,7 +34,8 @@ def _batch(B: int):
     return gains, algos
 
 
-def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: int | None = None) -> dict:
+def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: int | None = None,
+              dtype: str = "float64") -> dict:
     """Time one batched ILC iteration of B runs; returns a result row."""
     import jax
     import jax.numpy as jnp
@@ -47,7 +48,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     gains, algos = _batch(B)
     # eps (and so the CO box) so wide that no trial is cut: every run computes all
     # N + 1 samples, and the trial's early termination cannot inflate the count.
-    batch = ilc.prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps, eps=1e3)
+    batch = ilc.prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps, eps=1e3, dtype=dtype)
     st = batch.st
     N = st.N
     place = Placement(B, choose_devices(B, devices))
@@ -55,7 +56,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     active = place.put(np.ones((B,), bool), fill=False)
 
     def fresh_u():
-        return tuple(place.put(jnp.zeros((st.samples, B)), fill=0.0) for _ in range(st.n))
+        return tuple(place.put(jnp.zeros((st.samples, B), dtype), fill=0.0) for _ in range(st.n))
 
     t0 = time.perf_counter()
     lowered = ilc._iteration.lower(st, p, fresh_u(), active, False)
@@ -75,7 +76,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     if not np.all(j_star == N + 1):
         raise RuntimeError(f"bench: {int(np.sum(j_star != N + 1))} of {B} trials were cut; the count would be wrong")
     steps = B * (N + 1)
-    return dict(impl="jax", batch=B, dt=dt, substeps=substeps, dtype="float64",
+    return dict(impl="jax", batch=B, dt=dt, substeps=substeps, dtype=dtype,
                 devices=place.devices, trial_steps_per_s=steps / best,
                 s_per_iteration=best, compile_s=compile_s)
 
@@ -118,17 +119,19 @@ def bench_numpy(B: int, dt: float, samples: int = 200) -> dict:
                 compile_s=0.0)
 
 
-def paper_table(dt: float) -> float:
+def paper_table(dt: float, dtype: str = "float64") -> dict:
     """End-to-end seconds of the paper's six runs to convergence, compile included."""
     import jilc
 
     gains = jilc.stack_gains([jilc.paper_gains(s) for s in ("set1", "set2", "set3") for _ in range(2)])
     t0 = time.perf_counter()
-    res = jilc.run_ilc(jilc.paper_robot(), jilc.paper_estimate(), gains, ["bea", "co"] * 3, dt=dt)
+    res = jilc.run_ilc(jilc.paper_robot(), jilc.paper_estimate(), gains, ["bea", "co"] * 3, dt=dt,
+                       dtype=dtype)
     elapsed = time.perf_counter() - t0
-    print(f"paper table at dt={dt:g}: iterations {res.iterations.tolist()}, "
-          f"converged {res.converged.tolist()}, {elapsed:.1f} s", file=sys.stderr)
-    return elapsed
+    print(f"paper table at dt={dt:g} {dtype}: iterations {res.iterations.tolist()}, cut trials "
+          f"{res.cut_trials.tolist()}, converged {res.converged.tolist()}, {elapsed:.1f} s", file=sys.stderr)
+    return dict(dt=dt, dtype=dtype, seconds=elapsed, iterations=res.iterations.tolist(),
+                cut_trials=res.cut_trials.tolist(), converged=res.converged.tolist())
 
 
 def main(argv=None) -> int:
@@ -136,6 +139,8 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, nargs="*", default=[1, 64, 1024, 4096])
     parser.add_argument("--dt", type=float, default=1e-3)
     parser.add_argument("--substeps", type=int, default=1)
+    parser.add_argument("--dtype", nargs="*", default=["float64"], choices=["float64", "float32"],
+                        help="precisions of the JAX throughput rows (the NumPy reference is float64)")
     parser.add_argument("--single-dt", type=float, default=1e-5,
                         help="dt of the one-run seconds-per-iteration measurement (0 skips it)")
     parser.add_argument("--paper-dt", type=float, default=1e-5,
@@ -157,10 +162,10 @@ def main(argv=None) -> int:
         counts = args.devices or [None]
         if args.devices is None and B == max(args.batch) and len(jax.devices()) > 1 and B >= 64:
             counts = [1, None]
-        for devices in counts:
-            row = bench_jax(B, args.dt, args.substeps, args.repeat, devices)
+        for devices, dtype in [(d, t) for t in args.dtype for d in counts]:
+            row = bench_jax(B, args.dt, args.substeps, args.repeat, devices, dtype)
             results.append(row)
-            print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps} devices={row['devices']}: "
+            print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps} {dtype} devices={row['devices']}: "
                   f"{row['trial_steps_per_s']:.3e} trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, "
                   f"compile {row['compile_s']:.1f} s", file=sys.stderr)
     if args.single_dt:
@@ -172,12 +177,14 @@ def main(argv=None) -> int:
         row = bench_numpy(B, args.dt, samples=200 if B <= 64 else 20)
         results.append(row)
         jax_row = max((r for r in results if r["impl"] == "jax" and r["batch"] == B
-                       and r["dt"] == args.dt), key=lambda r: r["trial_steps_per_s"], default=None)
+                       and r["dt"] == args.dt and r["dtype"] == "float64"),
+                      key=lambda r: r["trial_steps_per_s"], default=None)
         ratio = f", jax/numpy = {jax_row['trial_steps_per_s'] / row['trial_steps_per_s']:.0f}x" if jax_row else ""
         print(f"numpy B={B:5d}: {row['trial_steps_per_s']:.3e} trial-steps/s{ratio}", file=sys.stderr)
-    paper_s = paper_table(args.paper_dt) if args.paper_dt else None
-    out = {"results": results, "paper_table_s": paper_s, "peak_rss_mb": _peak_rss_mb(),
-           "forward_dynamics_1024_s": fd_s}
+    tables = [paper_table(args.paper_dt, dtype) for dtype in args.dtype] if args.paper_dt else []
+    paper_s = next((t["seconds"] for t in tables if t["dtype"] == "float64"), None)
+    out = {"results": results, "paper_table_s": paper_s, "paper_table": tables,
+           "peak_rss_mb": _peak_rss_mb(), "forward_dynamics_1024_s": fd_s}
     if args.json:
         print(json.dumps(out))
     else:

@@ -54,6 +54,7 @@ __all__ = [
 ]
 
 ALGORITHMS = ("ilc", "bea", "co")  # index = the code carried per run
+DTYPES = ("float64", "float32")
 _ILC, _BEA, _CO = 0, 1, 2
 # Samples per chunk of a trial's scan: a trial ends at the first chunk boundary at
 # which no run of the batch is alive, so a cut trial costs at most this many extra
@@ -178,6 +179,7 @@ class _Static:
     shared_kinematics: bool
     diagonal_gains: bool  # every gain matrix of every run is diagonal
     tie: bool  # multi-output fusion of each stage (_tie); False only to measure its effect
+    dtype: str  # "float64" (default) or "float32": the on-device state, signals and u
     chunk: int  # samples per chunk of the trial's scan (a trial stops at the first chunk with no run alive)
     robot: _Frozen
     estimate: _Frozen
@@ -319,15 +321,15 @@ def _make_trial(st: _Static):
           active: (B,) bool; inactive runs are frozen from sample 0.
         """
         B = active.shape[0]
-        q_d0, qd_d0, _, _ = signals(jnp.asarray(0.0))
+        q_d0, qd_d0, _, _ = signals(jnp.asarray(0.0, st.dtype))
         q0 = [jnp.broadcast_to(q_d0[i], (B,)) for i in range(n)]  # (3.4): x_k(0) = x_d(0)
         qd0 = [jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)]
         init = dict(
             q=q0, qd=qd0, alive=active,
             j_star=jnp.full((B,), st.N + 1, jnp.int32),
             stop_joint=jnp.full((B,), -1, jnp.int32),
-            max_abs=[jnp.zeros((B,)) for _ in range(n)],
-            norm_max=jnp.zeros((B,)),
+            max_abs=[jnp.zeros((B,), st.dtype) for _ in range(n)],
+            norm_max=jnp.zeros((B,), st.dtype),
             diverged=jnp.zeros((B,), bool),
             q_rec=q0,  # last measured sampled position (what the trajectory records)
         )
@@ -358,7 +360,7 @@ def _make_trial(st: _Static):
             c = unpack(packed)
             j, u_j = xs
             u_j = list(u_j)
-            t = j * st.dt_eff
+            t = j.astype(st.dtype) * st.dt_eff
             sig = [signals(t + m * (0.5 * h)) for m in range(2 * st.substeps + 1)]
             if st.tie:  # the time-only signals of every stage, in one small fusion
                 sig = _tie(sig)
@@ -580,9 +582,9 @@ def _same_kinematics(robot: Robot, estimate: Robot) -> bool:
     )
 
 
-def _nested(m: np.ndarray) -> tuple:
+def _nested(m: np.ndarray, dtype="float64") -> tuple:
     """(B, n, n) -> n x n nested tuple of (B,) arrays."""
-    return tuple(tuple(jnp.asarray(m[:, i, j]) for j in range(m.shape[2])) for i in range(m.shape[1]))
+    return tuple(tuple(jnp.asarray(m[:, i, j], dtype) for j in range(m.shape[2])) for i in range(m.shape[1]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -616,8 +618,11 @@ def prepare(
     divergence_guard=1e4,
     reference: Callable = paper_desired,
     disturbance: Callable = paper_disturbance,
+    dtype: str = "float64",
 ) -> Batch:
     """Validate the arguments of :func:`run_ilc` and build the batch (see there)."""
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype: must be one of {list(DTYPES)}, got {dtype!r}")
     validate_robot(robot, "robot")
     validate_robot(estimate, "estimate")
     n = robot.n
@@ -676,17 +681,19 @@ def prepare(
         n=n, N=N, dt_eff=T / N, substeps=int(substeps),
         shared_kinematics=_same_kinematics(robot, estimate),
         diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
-        tie=True, chunk=min(CHUNK, N + 1),
+        tie=True, dtype=dtype, chunk=min(CHUNK, N + 1),
         robot=_Frozen(robot), estimate=_Frozen(estimate),
         reference=reference, disturbance=disturbance,
     )
+    f = lambda x: jnp.asarray(x, dtype)
     p = _Params(
-        Kp=_nested(mats[0]), Kv=_nested(mats[1]), Lp=_nested(mats[2]), Lv=_nested(mats[3]),
+        Kp=_nested(mats[0], dtype), Kv=_nested(mats[1], dtype), Lp=_nested(mats[2], dtype),
+        Lv=_nested(mats[3], dtype),
         algorithm=jnp.asarray([ALGORITHMS.index(a) for a in algos], jnp.int32),
-        eps=jnp.asarray(eps_b), mu=jnp.asarray(mu_b),
-        q_min=tuple(jnp.asarray(q_min[:, i]) for i in range(n)),
-        q_max=tuple(jnp.asarray(q_max[:, i]) for i in range(n)),
-        disturbance_scale=jnp.asarray(scale_b), guard=jnp.asarray(guard_b),
+        eps=f(eps_b), mu=f(mu_b),
+        q_min=tuple(f(q_min[:, i]) for i in range(n)),
+        q_max=tuple(f(q_max[:, i]) for i in range(n)),
+        disturbance_scale=f(scale_b), guard=f(guard_b),
     )
 
     return Batch(st=st, p=p, algorithms=tuple(algos), gains=Gains(*mats), eps=eps_b, mu=mu_b,
@@ -775,6 +782,7 @@ def run_ilc(
     devices: int | None = None,
     reference: Callable = paper_desired,
     disturbance: Callable = paper_disturbance,
+    dtype: str = "float64",
 ) -> IlcResult:
     """Run a batch of ILC runs (BEA, CO or unconstrained) until each meets the goal.
 
@@ -808,6 +816,9 @@ def run_ilc(
         them for batches of at least ``jilc.parallel.SHARD_BATCH`` runs, else one.
       reference, disturbance: functions of time returning (q_d, q'_d, q''_d) and eta,
         each of shape (..., n).
+      dtype: "float64" (default) or "float32", the precision of the simulation and
+        of u on device (robot constants fold into the code in that precision;
+        results come back as float64 arrays).
 
     Returns:
       :class:`IlcResult`.
@@ -819,7 +830,8 @@ def run_ilc(
         raise ValueError(f"max_iterations: must be an integer >= 1, got {max_iterations!r}")
     batch = prepare(robot, estimate, gains, algorithm, dt=dt, substeps=substeps, eps=eps, mu=mu,
                     bounds=bounds, disturbance_scale=disturbance_scale, T=T,
-                    divergence_guard=divergence_guard, reference=reference, disturbance=disturbance)
+                    divergence_guard=divergence_guard, reference=reference, disturbance=disturbance,
+                    dtype=dtype)
     st, algos = batch.st, list(batch.algorithms)
     n, N, B = st.n, st.N, len(algos)
     place = Placement(B, choose_devices(B, devices))
@@ -849,8 +861,8 @@ def run_ilc(
             s["traj"] = np.full((B, K, len(traj_idx), n), np.nan)
     active = s["active"]
     pad = ((0, st.samples - (N + 1)), (0, 0))
-    u = tuple(place.put(np.pad(s["u"][:, :, i], pad), fill=0.0) for i in range(n))
-    host = lambda x: place.take(x)[: N + 1]  # device (samples, B) -> host (N+1, B)
+    u = tuple(place.put(np.pad(s["u"][:, :, i], pad).astype(dtype), fill=0.0) for i in range(n))
+    host = lambda x: np.asarray(place.take(x)[: N + 1], np.float64)  # device (samples, B) -> host (N+1, B)
     for k in range(s["next_k"], K):
         if not active.any():
             break

@@ -64,7 +64,7 @@ def test_custom_gains_from_the_command_line():
     ("sim.dt=-1", "sim.dt"), ("ilc.eps=0", "ilc.eps"), ("robot.radius=0", "robot.radius"),
     ("gain_sets=[set7]", "gain_sets"), ("algorithms=[pid]", "algorithms"),
     ("gains.custom.Kp=[1,2]", "gains.custom.Kp"), ("ilc.max_iterations=0", "ilc.max_iterations"),
-    ("+ilc.bounds.q_min=[1,1,1]", "ilc.bounds"),
+    ("+ilc.bounds.q_min=[1,1,1]", "ilc.bounds"), ("sim.dtype=float16", "sim.dtype"),
 ])
 def test_bad_values_raise_a_config_error_naming_the_key(override, key):
     if override.startswith("+ilc.bounds"):

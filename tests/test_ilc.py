@@ -325,3 +325,33 @@ def test_tie_keeps_every_leaf_exactly():
     for key in "abc":
         assert out[key].dtype == tree[key].dtype
         np.testing.assert_array_equal(out[key], tree[key])
+
+
+# --- float32 ------------------------------------------------------------------------
+
+
+def test_float32_program_has_no_float64():
+    import re
+
+    import jax.numpy as jnp
+
+    batch = ilc.prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=0.1, dtype="float32")
+    u = tuple(jnp.zeros((batch.st.samples, 2), jnp.float32) for _ in range(3))
+    text = ilc._iteration.lower(batch.st, batch.p, u, jnp.ones(2, bool), False).as_text()
+    assert "f32" in text and not re.search(r"\bf64\b|xf64|f64\[", text)
+
+
+def test_float32_run_tracks_float64_to_single_precision():
+    kw = dict(max_iterations=4, mu=1e-12, eps=1.0)
+    r64 = _single(["bea", "co", "ilc"], **kw)
+    r32 = _single(["bea", "co", "ilc"], dtype="float32", **kw)
+    assert r32.u.dtype == np.float64 and r32.max_abs_error.dtype == np.float64
+    np.testing.assert_array_equal(r32.cut, r64.cut)
+    np.testing.assert_allclose(r32.max_abs_error, r64.max_abs_error, rtol=2e-4, atol=1e-6)
+    np.testing.assert_allclose(r32.u, r64.u, rtol=0, atol=1e-4 * np.abs(r64.u).max())  # measured 1.8e-5
+    assert not np.array_equal(r32.u, r64.u)  # it really ran in single precision
+
+
+def test_bad_dtype_is_refused():
+    with pytest.raises(ValueError, match=r"^dtype: .*'float16'"):
+        _single("bea", dtype="float16")

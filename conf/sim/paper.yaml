@@ -3,3 +3,4 @@
 dt: 1.0e-3
 substeps: 1
 T: 6.283185307179586   # trial duration 2 pi (3.3)
+dtype: float64         # or float32: half the memory, ~1e-7 relative rounding (see README)
