@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import Sequence, Tuple
 
+import jax
 import jax.numpy as jnp
 
 Vec = Tuple  # (x, y, z)
@@ -204,3 +205,72 @@ def cholesky_solve(A: Sequence[Sequence], b: Sequence) -> list:
             acc = sub(acc, mul(L[k][i], x[k]))
         x[i] = mul(acc, inv_diag[i])
     return x
+
+
+def _tie_impl(tree):
+    """Compute the array leaves of ``tree`` in one multi-output fusion and materialise them.
+
+    XLA's CPU backend has no multi-output loop fusion: every value consumed by
+    several fusions is either recomputed in each of them (its whole producer
+    graph, e.g. a chain's kinematics once per output entry) or becomes a fusion of
+    its own. A variadic ``reduce`` is the one op whose fusion has several outputs,
+    so the leaves go through an exact identity reduction: each is padded with a
+    row of -0.0 (False, 0) along a new axis and summed (or-ed) over it. Shared
+    subexpressions are then computed once per element, and the leaves are
+    written to memory once. (``lax.optimization_barrier`` is removed on CPU before
+    fusion; a ``lax.cond`` costs a control-flow call per use.)
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    idx = [i for i, x in enumerate(leaves) if not is_const(x)]
+    if not idx:
+        return tree
+    shape = jnp.broadcast_shapes(*(jnp.shape(leaves[i]) for i in idx))
+    ops, inits = [], []
+    for i in idx:
+        x = jnp.broadcast_to(leaves[i], shape)
+        zero = jnp.array(False if x.dtype == jnp.bool_ else (-0.0 if jnp.issubdtype(x.dtype, jnp.floating) else 0), x.dtype)
+        ops.append(jax.lax.pad(x[None], zero, [(0, 1, 0)] + [(0, 0, 0)] * len(shape)))
+        inits.append(zero)
+
+    def identity_sum(a, b):
+        return tuple((x | y) if x.dtype == jnp.bool_ else x + y for x, y in zip(a, b))
+
+    outs = jax.lax.reduce(ops, inits, identity_sum, (0,))
+    for i, x in zip(idx, outs):
+        leaves[i] = x
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+@jax.custom_jvp
+def _tie_arrays(xs):
+    return _tie_impl(xs)
+
+
+@_tie_arrays.defjvp
+def _tie_jvp(primals, tangents):
+    return _tie_arrays(*primals), tangents[0]  # an identity: tangents pass through
+
+
+def tie(tree):
+    """:func:`_tie_impl` on the array leaves of ``tree`` (constants pass through);
+    differentiable (as the identity it is) and batchable."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    idx = [i for i, x in enumerate(leaves) if not is_const(x)]
+    if not idx:
+        return tree
+    shape = jnp.broadcast_shapes(*(jnp.shape(leaves[i]) for i in idx))
+    out = _tie_arrays([jnp.broadcast_to(leaves[i], shape) for i in idx])
+    for i, x in zip(idx, out):
+        leaves[i] = x
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+def lower(M: Mat) -> list:
+    """The lower triangle of a nested square matrix, row by row."""
+    return [[M[i][j] for j in range(i + 1)] for i in range(len(M))]
+
+
+def symmetric(low: Sequence[Sequence]) -> list:
+    """The symmetric matrix whose lower triangle is ``low``."""
+    n = len(low)
+    return [[low[i][j] if j <= i else low[j][i] for j in range(n)] for i in range(n)]

@@ -181,7 +181,7 @@ def mass_matrix(robot: Robot, q) -> jax.Array:
     """
     n = robot.n
     links = _kinematics(robot, _as_list(q, n))
-    out = la.stack_matrix(_mass_matrix(robot, links))
+    out = la.stack_matrix(la.symmetric(la.tie(la.lower(_mass_matrix(robot, links)))))
     return jnp.broadcast_to(out, _batch_shape(q) + out.shape[-2:])
 
 
@@ -199,7 +199,7 @@ def inverse_dynamics(robot: Robot, q, qd, qdd) -> jax.Array:
     links = _kinematics(robot, _as_list(q, n))
     tau = _rnea(robot, links, qd_l, _as_list(qdd, n), gravity=True)
     tau = [la.add(t, f) for t, f in zip(tau, _friction(robot, qd_l))]
-    return _vector(tau, _batch_shape(q, qd, qdd))
+    return _vector(la.tie(tau), _batch_shape(q, qd, qdd))
 
 
 def bias_forces(robot: Robot, q, qd) -> jax.Array:
@@ -216,14 +216,14 @@ def bias_forces(robot: Robot, q, qd) -> jax.Array:
     links = _kinematics(robot, _as_list(q, n))
     tau = _rnea(robot, links, qd_l, None, gravity=True)
     tau = [la.add(t, f) for t, f in zip(tau, _friction(robot, qd_l))]
-    return _vector(tau, _batch_shape(q, qd))
+    return _vector(la.tie(tau), _batch_shape(q, qd))
 
 
 def gravity_forces(robot: Robot, q) -> jax.Array:
     """Generalised gravity forces g(q) = n(q, 0) without friction, (..., n)."""
     n = robot.n
     links = _kinematics(robot, _as_list(q, n))
-    return _vector(_rnea(robot, links, None, None, gravity=True), _batch_shape(q))
+    return _vector(la.tie(_rnea(robot, links, None, None, gravity=True)), _batch_shape(q))
 
 
 def _forward_dynamics(robot: Robot, q: list, qd: list, tau: list) -> list:
@@ -232,7 +232,9 @@ def _forward_dynamics(robot: Robot, q: list, qd: list, tau: list) -> list:
     bias = _rnea(robot, links, qd, None, gravity=True)
     fric = _friction(robot, qd)
     rhs = [la.sub(la.sub(t, b), f) for t, b, f in zip(tau, bias, fric)]
-    return la.spd_solve(_mass_matrix(robot, links), rhs)
+    # one multi-output fusion up to the solve, one for the solution (see la.tie)
+    A_low, rhs = la.tie((la.lower(_mass_matrix(robot, links)), rhs))
+    return la.tie(la.spd_solve(la.symmetric(A_low), rhs))
 
 
 def forward_dynamics(robot: Robot, q, qd, tau) -> jax.Array:

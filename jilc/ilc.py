@@ -198,47 +198,10 @@ def pad_samples(st: _Static, arrays) -> tuple:
                  for a in arrays)
 
 
-def _tie(tree):
-    """Compute the array leaves of ``tree`` in one multi-output fusion and materialise them.
-
-    XLA's CPU backend has no multi-output loop fusion: every value consumed by
-    several fusions is either recomputed in each of them (its whole producer
-    graph, e.g. a chain's kinematics once per output entry) or becomes a fusion of
-    its own. A variadic ``reduce`` is the one op whose fusion has several outputs,
-    so the leaves go through an exact identity reduction: each is padded with a
-    row of -0.0 (False, 0) along a new axis and summed (or-ed) over it. Shared
-    subexpressions are then computed once per element, and the leaves are
-    written to memory once. (``lax.optimization_barrier`` is removed on CPU before
-    fusion; a ``lax.cond`` costs a control-flow call per use.)
-    """
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    idx = [i for i, x in enumerate(leaves) if not la.is_const(x)]
-    if not idx:
-        return tree
-    shape = jnp.broadcast_shapes(*(jnp.shape(leaves[i]) for i in idx))
-    ops, inits = [], []
-    for i in idx:
-        x = jnp.broadcast_to(leaves[i], shape)
-        zero = jnp.array(False if x.dtype == jnp.bool_ else (-0.0 if jnp.issubdtype(x.dtype, jnp.floating) else 0), x.dtype)
-        ops.append(jax.lax.pad(x[None], zero, [(0, 1, 0)] + [(0, 0, 0)] * len(shape)))
-        inits.append(zero)
-
-    def identity_sum(a, b):
-        return tuple((x | y) if x.dtype == jnp.bool_ else x + y for x, y in zip(a, b))
-
-    outs = jax.lax.reduce(ops, inits, identity_sum, (0,))
-    for i, x in zip(idx, outs):
-        leaves[i] = x
-    return jax.tree_util.tree_unflatten(treedef, leaves)
+_tie = la.tie
 
 
-def _lower(M):
-    return [[M[i][j] for j in range(i + 1)] for i in range(len(M))]
-
-
-def _symmetric(low):
-    n = len(low)
-    return [[low[i][j] if j <= i else low[j][i] for j in range(n)] for i in range(n)]
+_lower, _symmetric = la.lower, la.symmetric
 
 
 def _mat(M, x, diagonal: bool = False):
