@@ -139,7 +139,9 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, nargs="*", default=[1, 64, 1024, 4096])
     parser.add_argument("--dt", type=float, default=1e-3)
     parser.add_argument("--substeps", type=int, default=1)
-    parser.add_argument("--dtype", nargs="*", default=["float64"], choices=["float64", "float32"],
+    from jilc.ilc import DTYPES
+
+    parser.add_argument("--dtype", nargs="*", default=["float64"], choices=DTYPES,
                         help="precisions of the JAX throughput rows (the NumPy reference is float64)")
     parser.add_argument("--single-dt", type=float, default=1e-5,
                         help="dt of the one-run seconds-per-iteration measurement (0 skips it)")

@@ -178,7 +178,7 @@ class _Static:
     substeps: int
     shared_kinematics: bool
     diagonal_gains: bool  # every gain matrix of every run is diagonal
-    tie: bool  # multi-output fusion of each stage (_tie); False only to measure its effect
+    tie: bool  # multi-output fusion of each stage (la.tie); False only to measure its effect
     dtype: str  # "float64" (default) or "float32": the on-device state, signals and u
     chunk: int  # samples per chunk of the trial's scan (a trial stops at the first chunk with no run alive)
     robot: _Frozen
@@ -193,15 +193,10 @@ class _Static:
 
 
 def pad_samples(st: _Static, arrays) -> tuple:
-    """Pad each (N+1, ...) array of ``arrays`` with zero samples to (st.samples, ...)."""
-    return tuple(jnp.pad(jnp.asarray(a), [(0, st.samples - a.shape[0])] + [(0, 0)] * (a.ndim - 1))
-                 for a in arrays)
-
-
-_tie = la.tie
-
-
-_lower, _symmetric = la.lower, la.symmetric
+    """Each (N+1, ...) host array of ``arrays`` as the device layout: zero samples
+    appended up to (st.samples, ...), in the batch's dtype."""
+    return tuple(jnp.asarray(np.pad(np.asarray(a), [(0, st.samples - np.shape(a)[0])] + [(0, 0)] * (np.ndim(a) - 1)),
+                             st.dtype) for a in arrays)
 
 
 def _mat(M, x, diagonal: bool = False):
@@ -228,7 +223,7 @@ def _make_trial(st: _Static):
 
         ``sig`` holds the reference and disturbance at the stage time, ``signals(t)``.
 
-        Everything up to the linear solve is one multi-output fusion (``_tie``):
+        Everything up to the linear solve is one multi-output fusion (``la.tie``):
         kinematics, A(q), Ahat(q), the RNEA bias forces and the control are
         computed once per sample and stage, and only A, the right-hand side (and
         Ahat, when the learning update needs it) are materialised.
@@ -247,12 +242,12 @@ def _make_trial(st: _Static):
         fric = dyn._friction(robot, qd)
         rhs = [u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i] for i in range(n)]
         if st.tie:
-            A_low, rhs, Ahat_low = _tie((_lower(A), rhs, _lower(Ahat) if keep_Ahat else None))
-            A = _symmetric(A_low)
-            Ahat = _symmetric(Ahat_low) if keep_Ahat else None
+            A_low, rhs, Ahat_low = la.tie((la.lower(A), rhs, la.lower(Ahat) if keep_Ahat else None))
+            A = la.symmetric(A_low)
+            Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
         qdd = la.spd_solve(A, rhs)
         if st.tie:
-            qdd = _tie(qdd)
+            qdd = la.tie(qdd)
         return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
 
     def rk4(p, u_j, sig, q, qd, k1):
@@ -326,7 +321,7 @@ def _make_trial(st: _Static):
             t = j.astype(st.dtype) * st.dt_eff
             sig = [signals(t + m * (0.5 * h)) for m in range(2 * st.substeps + 1)]
             if st.tie:  # the time-only signals of every stage, in one small fusion
-                sig = _tie(sig)
+                sig = la.tie(sig)
             q, qd = c["q"], c["qd"]
             alive = c["alive"] & (j <= st.N)  # samples past N only pad the last chunk
             qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(p, u_j, sig[0], q, qd, keep_Ahat=True)
@@ -392,7 +387,7 @@ def _make_trial(st: _Static):
             )
             out = (u_next, tuple(q_rec)) if record else (u_next, None)
             if st.tie:  # everything the sample emits, in one fusion
-                c, out = _tie((c, out))
+                c, out = la.tie((c, out))
             return pack(c), out
 
         # Masked early termination: the scan runs chunk by chunk inside a while loop
@@ -823,8 +818,7 @@ def run_ilc(
         if every:
             s["traj"] = np.full((B, K, len(traj_idx), n), np.nan)
     active = s["active"]
-    pad = ((0, st.samples - (N + 1)), (0, 0))
-    u = tuple(place.put(np.pad(s["u"][:, :, i], pad).astype(dtype), fill=0.0) for i in range(n))
+    u = tuple(place.put(x, fill=0.0) for x in pad_samples(st, [s["u"][:, :, i] for i in range(n)]))
     host = lambda x: np.asarray(place.take(x)[: N + 1], np.float64)  # device (samples, B) -> host (N+1, B)
     for k in range(s["next_k"], K):
         if not active.any():

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import jilc
+from jilc import _linalg as la
 from jilc import ilc
 from jilc import numpy_ref as nr
 
@@ -319,7 +320,7 @@ def test_tie_keeps_every_leaf_exactly():
 
     tree = dict(a=jnp.array([-0.0, 1.5, np.inf, np.nan]), b=jnp.array([True, False, True, False]),
                 c=jnp.array([3, -2, 0, 7], jnp.int32), d=2.0)
-    out = ilc._tie(tree)
+    out = la.tie(tree)
     assert out["d"] == 2.0
     np.testing.assert_array_equal(np.signbit(out["a"]), np.signbit(tree["a"]))
     for key in "abc":
