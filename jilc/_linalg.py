@@ -115,14 +115,24 @@ def matmul(a: Mat, b: Mat) -> Mat:
 
 
 def rodrigues(e: Vec, c, s) -> Mat:
-    """Rot(e, q) = cos q I + sin q [e]x + (1 - cos q) e e^T for a unit axis e."""
+    """Rot(e, q) = cos q I + sin q [e]x + (1 - cos q) e e^T for a unit axis e.
+
+    For a constant coordinate axis e = +-e_k the entry (k, k) is exactly 1 (the
+    formula would compute c + (1 - c)), so the result is an elementary rotation
+    that leaves constants along e_k constant: gravity along the first joint's axis
+    then folds away in the frame of link 1 (see ``dynamics._kinematics``).
+    """
     k = sub(1.0, c)
     ex, ey, ez = e
-    return (
-        (add(c, mul(k, mul(ex, ex))), sub(mul(k, mul(ex, ey)), mul(s, ez)), add(mul(k, mul(ex, ez)), mul(s, ey))),
-        (add(mul(k, mul(ey, ex)), mul(s, ez)), add(c, mul(k, mul(ey, ey))), sub(mul(k, mul(ey, ez)), mul(s, ex))),
-        (sub(mul(k, mul(ez, ex)), mul(s, ey)), add(mul(k, mul(ez, ey)), mul(s, ex)), add(c, mul(k, mul(ez, ez)))),
-    )
+    R = [
+        [add(c, mul(k, mul(ex, ex))), sub(mul(k, mul(ex, ey)), mul(s, ez)), add(mul(k, mul(ex, ez)), mul(s, ey))],
+        [add(mul(k, mul(ey, ex)), mul(s, ez)), add(c, mul(k, mul(ey, ey))), sub(mul(k, mul(ey, ez)), mul(s, ex))],
+        [sub(mul(k, mul(ez, ex)), mul(s, ey)), add(mul(k, mul(ez, ey)), mul(s, ex)), add(c, mul(k, mul(ez, ez)))],
+    ]
+    if all(is_const(x) for x in e) and sorted(abs(float(x)) for x in e) == [0.0, 0.0, 1.0]:
+        axis = [abs(float(x)) for x in e].index(1.0)
+        R[axis][axis] = 1.0  # the other entries of row and column `axis` are folded zeros
+    return tuple(tuple(row) for row in R)
 
 
 def stack_vector(entries: Sequence) -> jnp.ndarray:
@@ -151,15 +161,29 @@ def spd_solve(A: Sequence[Sequence], b: Sequence) -> list:
     square root with several users out of its consumers' fusions (one extra kernel
     each, recomputing its inputs). Larger n: :func:`cholesky_solve`.
     """
-    n = len(b)
-    if n > 3:
+    if len(b) > 3:
         return cholesky_solve(A, b)
+    num, r = adjugate_solve(A, b)
+    return [mul(x, r) for x in num]
+
+
+def adjugate_solve(A: Sequence[Sequence], b: Sequence) -> tuple:
+    """Cramer's rule for n <= 3 in two parts: x = num * r with num = adj(A) b and
+    r = 1 / det A (lower triangle of A read).
+
+    Handing over (num, r) instead of x keeps the one division with a single
+    user: r can be materialised with the other outputs of the fusion that
+    computes A (see :func:`tie`), and each consumer forms x = num * r itself.
+    """
+    n = len(b)
     if n == 1:
-        return [b[0] / A[0][0]]
+        return [b[0]], 1.0 / A[0][0]
     if n == 2:
         a, c, d = A[0][0], A[1][0], A[1][1]
         r = 1.0 / sub(mul(a, d), mul(c, c))
-        return [mul(sub(mul(d, b[0]), mul(c, b[1])), r), mul(sub(mul(a, b[1]), mul(c, b[0])), r)]
+        return [sub(mul(d, b[0]), mul(c, b[1])), sub(mul(a, b[1]), mul(c, b[0]))], r
+    if n != 3:
+        raise ValueError(f"adjugate_solve: n must be 1, 2 or 3, got {n}")
     a, bb, c, d, e, f = A[0][0], A[1][0], A[2][0], A[1][1], A[2][1], A[2][2]
     c00 = sub(mul(d, f), mul(e, e))
     c01 = sub(mul(c, e), mul(bb, f))
@@ -169,7 +193,7 @@ def spd_solve(A: Sequence[Sequence], b: Sequence) -> list:
     c22 = sub(mul(a, d), mul(bb, bb))
     r = 1.0 / total([mul(a, c00), mul(bb, c01), mul(c, c02)])
     adj = ((c00, c01, c02), (c01, c11, c12), (c02, c12, c22))
-    return [mul(dot(row, b), r) for row in adj]
+    return [dot(row, b) for row in adj], r
 
 
 def cholesky_solve(A: Sequence[Sequence], b: Sequence) -> list:
@@ -274,3 +298,46 @@ def symmetric(low: Sequence[Sequence]) -> list:
     """The symmetric matrix whose lower triangle is ``low``."""
     n = len(low)
     return [[low[i][j] if j <= i else low[j][i] for j in range(n)] for i in range(n)]
+
+
+# Cody-Waite split of pi/2 (Cephes' DP1..DP3 for pi/4, doubled): k * _PIO2[0] is exact
+# for |k| < 2^29, so the reduced argument keeps full precision for |x| < ~1e8.
+_PIO2 = (1.570796251296997070312, 7.549789415861596353e-8, 5.390302858158119053e-15)
+# Cephes' minimax polynomials for sin and cos on [-pi/4, pi/4] (highest degree first).
+_SIN = (1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.75573136213857245213e-6,
+        -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1)
+_COS = (-1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7,
+        2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2)
+
+
+def _horner(z, coefficients):
+    acc = coefficients[0]
+    for c in coefficients[1:]:
+        acc = acc * z + c
+    return acc
+
+
+def sincos(x):
+    """(cos x, sin x) elementwise, in plain arithmetic that XLA vectorises.
+
+    XLA's CPU backend evaluates ``sin`` and ``cos`` of float64 one element at a
+    time (about 7.5 ns each here, against 0.7 ns for ``exp``), which made them the
+    largest cost of a dynamics evaluation. This shares one range reduction between
+    both: x = k pi/2 + r with |r| <= pi/4 (three-part Cody-Waite), Cephes'
+    polynomials for sin r and cos r, then the quadrant k mod 4 swaps and negates.
+    Accurate to about 1 ulp of max(1, |x|) * eps for |x| < 1e8 (tested against
+    NumPy); inf and NaN give NaN.
+    """
+    x = jnp.asarray(x)
+    k = jnp.round(x * (2.0 / 3.141592653589793))
+    r = ((x - k * _PIO2[0]) - k * _PIO2[1]) - k * _PIO2[2]
+    z = r * r
+    s = r + r * (z * _horner(z, _SIN))
+    c = (1.0 - 0.5 * z) + (z * z) * _horner(z, _COS)
+    m = k - 4.0 * jnp.floor(0.25 * k)  # k mod 4, exactly, in 0 .. 3
+    swap = (m == 1.0) | (m == 3.0)
+    sin = jnp.where(swap, c, s)
+    cos = jnp.where(swap, s, c)
+    sin = jnp.where(m >= 2.0, -sin, sin)
+    cos = jnp.where((m == 1.0) | (m == 2.0), -cos, cos)
+    return cos, sin

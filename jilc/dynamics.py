@@ -7,10 +7,12 @@ broadcasts over the leading axes, so the same code serves one state, a batch
 (no ``vmap`` needed) or a ``vmap``. The robot's fields may carry the same leading
 axes (a batch of robots) or none.
 
-Costs per call, n joints: n sin/cos pairs (kinematics), the mass matrix from the
-link Jacobians, the bias forces by one recursive Newton-Euler pass (no autodiff),
-one linear solve (the adjugate for n <= 3: one division; else an unrolled
-Cholesky: n square roots, n divisions). The Christoffel form
+Costs per call, n joints: n sin/cos pairs (kinematics; ``_linalg.sincos``, in
+plain vectorised arithmetic, and n - 1 of them when the first joint turns about
+gravity, since everything is computed in the frame of link 1), the mass matrix
+from the link Jacobians, the bias forces by one recursive Newton-Euler pass (no
+autodiff), one linear solve (the adjugate for n <= 3: one division; else an
+unrolled Cholesky: n square roots, n divisions). The Christoffel form
 (2.2), which needs autodiff, is kept apart as an independent check.
 """
 
@@ -37,8 +39,8 @@ __all__ = [
 
 
 class _Link(NamedTuple):
-    R: la.Mat  # link orientation R_i (body -> world)
-    z: la.Vec  # world joint axis R_{i-1} e_i
+    R: la.Mat  # link orientation R_i (body -> frame of link 1)
+    z: la.Vec  # joint axis R_{i-1} e_i
     p: la.Vec  # world position of joint i
     r: la.Vec  # world vector R_i rho_i, joint i -> joint i+1
     s: la.Vec  # world vector R_i c_i, joint i -> centre of mass i
@@ -59,23 +61,41 @@ def _pvec(field, i):
 _I3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
-def _kinematics(robot: Robot, q: list, trig=None) -> list:
-    """Forward kinematics by Rodrigues' formula (SPEC section 1).
+class _Chain(NamedTuple):
+    """The chain's kinematics in the frame of link 1 (see :func:`_kinematics`)."""
+
+    links: list  # _Link per joint
+    gravity: la.Vec  # the gravity vector in that frame
+
+
+def _kinematics(robot: Robot, q: list, trig=None) -> _Chain:
+    """Forward kinematics by Rodrigues' formula (SPEC section 1), in the frame of link 1.
+
+    A(q) and the joint torques are invariant under a rotation of the frame they are
+    computed in (they are built from dot and cross products of vectors that all
+    rotate together), so the chain is expressed in the frame of link 1, R_1 = I,
+    with gravity rotated into it: g_1 = Rot(e_1, q_1)^T g. For a first joint about
+    the gravity axis (the paper arm) g_1 = g, and q_1 drops out of the code
+    entirely, as it drops out of the physics: one sin/cos pair and every product
+    with R_1 less per evaluation.
 
     ``trig`` optionally gives (cos q_i, sin q_i) per joint, computed once by the caller.
     """
     R, p = _I3, (0.0, 0.0, 0.0)
-    links = []
+    links, gravity = [], tuple(_param(robot.gravity, k) for k in range(3))
     for i in range(len(q)):
         e = _pvec(robot.axes, i)
         z = la.matvec(R, e)
-        c, s_ = trig[i] if trig is not None else (jnp.cos(q[i]), jnp.sin(q[i]))
-        R = la.matmul(R, la.rodrigues(e, c, s_))
+        c, s_ = trig[i] if trig is not None else la.sincos(q[i])
+        if i == 0:
+            gravity = la.matTvec(la.rodrigues(e, c, s_), gravity)  # R_1^T g; R_1 itself is I here
+        else:
+            R = la.matmul(R, la.rodrigues(e, c, s_))
         r = la.matvec(R, _pvec(robot.links, i))
         s = la.matvec(R, _pvec(robot.coms, i))
         links.append(_Link(R, z, p, r, s))
         p = la.vadd(p, r)
-    return links
+    return _Chain(links, gravity)
 
 
 def _inertia_world(robot: Robot, i: int, R: la.Mat, v: la.Vec) -> la.Vec:
@@ -84,8 +104,9 @@ def _inertia_world(robot: Robot, i: int, R: la.Mat, v: la.Vec) -> la.Vec:
     return la.matvec(R, la.matvec(I, la.matTvec(R, v)))
 
 
-def _mass_matrix(robot: Robot, links: list) -> list:
+def _mass_matrix(robot: Robot, chain: _Chain) -> list:
     """A(q) = sum_i m_i Jv_i^T Jv_i + Jw_i^T (R_i I_i R_i^T) Jw_i (nested entries)."""
+    links = chain.links
     n = len(links)
     A = [[0.0] * n for _ in range(n)]
     for i in range(n):
@@ -103,16 +124,17 @@ def _mass_matrix(robot: Robot, links: list) -> list:
     return A
 
 
-def _rnea(robot: Robot, links: list, qd, qdd, gravity: bool) -> list:
+def _rnea(robot: Robot, chain: _Chain, qd, qdd, gravity: bool) -> list:
     """Recursive Newton-Euler: joint torques for (q, qd, qdd), friction excluded.
 
-    World-frame form: omega_i = omega_{i-1} + z_i qd_i, the joint axis moves with
+    Form in a fixed frame (that of link 1, see :func:`_kinematics`): omega_i = omega_{i-1} + z_i qd_i, the joint axis moves with
     link i-1, so d z_i / dt = omega_{i-1} x z_i. Gravity enters as a base
     acceleration -g. ``qd`` or ``qdd`` may be None (zero).
     """
+    links = chain.links
     n = len(links)
     w = wd = (0.0, 0.0, 0.0)
-    a = la.scale(-1.0, tuple(_param(robot.gravity, k) for k in range(3))) if gravity else w
+    a = la.scale(-1.0, chain.gravity) if gravity else w
     forces = []
     for i in range(n):
         link = links[i]
@@ -180,8 +202,8 @@ def mass_matrix(robot: Robot, q) -> jax.Array:
       (..., n, n) symmetric positive-definite matrix [kg m^2].
     """
     n = robot.n
-    links = _kinematics(robot, _as_list(q, n))
-    out = la.stack_matrix(la.symmetric(la.tie(la.lower(_mass_matrix(robot, links)))))
+    chain = _kinematics(robot, _as_list(q, n))
+    out = la.stack_matrix(la.symmetric(la.tie(la.lower(_mass_matrix(robot, chain)))))
     return jnp.broadcast_to(out, _batch_shape(q) + out.shape[-2:])
 
 
@@ -196,8 +218,8 @@ def inverse_dynamics(robot: Robot, q, qd, qdd) -> jax.Array:
     """
     n = robot.n
     qd_l = _as_list(qd, n)
-    links = _kinematics(robot, _as_list(q, n))
-    tau = _rnea(robot, links, qd_l, _as_list(qdd, n), gravity=True)
+    chain = _kinematics(robot, _as_list(q, n))
+    tau = _rnea(robot, chain, qd_l, _as_list(qdd, n), gravity=True)
     tau = [la.add(t, f) for t, f in zip(tau, _friction(robot, qd_l))]
     return _vector(la.tie(tau), _batch_shape(q, qd, qdd))
 
@@ -213,8 +235,8 @@ def bias_forces(robot: Robot, q, qd) -> jax.Array:
     """
     n = robot.n
     qd_l = _as_list(qd, n)
-    links = _kinematics(robot, _as_list(q, n))
-    tau = _rnea(robot, links, qd_l, None, gravity=True)
+    chain = _kinematics(robot, _as_list(q, n))
+    tau = _rnea(robot, chain, qd_l, None, gravity=True)
     tau = [la.add(t, f) for t, f in zip(tau, _friction(robot, qd_l))]
     return _vector(la.tie(tau), _batch_shape(q, qd))
 
@@ -222,18 +244,18 @@ def bias_forces(robot: Robot, q, qd) -> jax.Array:
 def gravity_forces(robot: Robot, q) -> jax.Array:
     """Generalised gravity forces g(q) = n(q, 0) without friction, (..., n)."""
     n = robot.n
-    links = _kinematics(robot, _as_list(q, n))
-    return _vector(la.tie(_rnea(robot, links, None, None, gravity=True)), _batch_shape(q))
+    chain = _kinematics(robot, _as_list(q, n))
+    return _vector(la.tie(_rnea(robot, chain, None, None, gravity=True)), _batch_shape(q))
 
 
 def _forward_dynamics(robot: Robot, q: list, qd: list, tau: list) -> list:
     """qdd = A(q)^-1 (tau - n(q, qd)) on nested entries (the hot-path form)."""
-    links = _kinematics(robot, q)
-    bias = _rnea(robot, links, qd, None, gravity=True)
+    chain = _kinematics(robot, q)
+    bias = _rnea(robot, chain, qd, None, gravity=True)
     fric = _friction(robot, qd)
     rhs = [la.sub(la.sub(t, b), f) for t, b, f in zip(tau, bias, fric)]
     # one multi-output fusion up to the solve, one for the solution (see la.tie)
-    A_low, rhs = la.tie((la.lower(_mass_matrix(robot, links)), rhs))
+    A_low, rhs = la.tie((la.lower(_mass_matrix(robot, chain)), rhs))
     return la.tie(la.spd_solve(la.symmetric(A_low), rhs))
 
 

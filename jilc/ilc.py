@@ -229,25 +229,28 @@ def _make_trial(st: _Static):
         Ahat, when the learning update needs it) are materialised.
         """
         q_d, qd_d, qdd_d, eta = sig  # signals(t) of the stage time
-        trig = [(jnp.cos(qi), jnp.sin(qi)) for qi in q]
-        links = dyn._kinematics(robot, q, trig)
-        links_hat = links if st.shared_kinematics else dyn._kinematics(estimate, q, trig)
-        A = dyn._mass_matrix(robot, links)
-        Ahat = dyn._mass_matrix(estimate, links_hat)
+        trig = [la.sincos(qi) for qi in q]
+        chain = dyn._kinematics(robot, q, trig)
+        chain_hat = chain if st.shared_kinematics else dyn._kinematics(estimate, q, trig)
+        A = dyn._mass_matrix(robot, chain)
+        Ahat = dyn._mass_matrix(estimate, chain_hat)
         e = [q_d[i] - q[i] for i in range(n)]
         ed = [qd_d[i] - qd[i] for i in range(n)]
         Kp_e, Kv_ed = _mat(p.Kp, e, st.diagonal_gains), _mat(p.Kv, ed, st.diagonal_gains)
         fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
-        bias = dyn._rnea(robot, links, qd, None, gravity=True)
+        bias = dyn._rnea(robot, chain, qd, None, gravity=True)
         fric = dyn._friction(robot, qd)
         rhs = [u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i] for i in range(n)]
-        if st.tie:
-            A_low, rhs, Ahat_low = la.tie((la.lower(A), rhs, la.lower(Ahat) if keep_Ahat else None))
-            A = la.symmetric(A_low)
+        if not st.tie:
+            qdd = la.spd_solve(A, rhs)
+        elif n <= 3:  # the fusion ends at x = num * r (Cramer), its consumers multiply
+            num, r, Ahat_low = la.tie((*la.adjugate_solve(A, rhs), la.lower(Ahat) if keep_Ahat else None))
+            qdd = [la.mul(x, r) for x in num]
             Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
-        qdd = la.spd_solve(A, rhs)
-        if st.tie:
-            qdd = la.tie(qdd)
+        else:  # Cholesky: n square roots and divisions, each materialised by a tie
+            A_low, rhs, Ahat_low = la.tie((la.lower(A), rhs, la.lower(Ahat) if keep_Ahat else None))
+            qdd = la.tie(la.spd_solve(la.symmetric(A_low), rhs))
+            Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
         return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
 
     def rk4(p, u_j, sig, q, qd, k1):
