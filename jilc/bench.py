@@ -66,6 +66,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     jax.block_until_ready(out)
     best = math.inf
     for _ in range(repeat):
+        del out  # the previous u_{k+1}: one feed-forward at a time, as in run_ilc
         u = fresh_u()
         jax.block_until_ready(u)
         t0 = time.perf_counter()
@@ -73,6 +74,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
         jax.block_until_ready(out)
         best = min(best, time.perf_counter() - t0)
     j_star = place.take(out[1].j_star)
+    del out
     if not np.all(j_star == N + 1):
         raise RuntimeError(f"bench: {int(np.sum(j_star != N + 1))} of {B} trials were cut; the count would be wrong")
     steps = B * (N + 1)

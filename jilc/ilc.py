@@ -60,6 +60,12 @@ _ILC, _BEA, _CO = 0, 1, 2
 # which no run of the batch is alive, so a cut trial costs at most this many extra
 # samples (and the sample axis on device is N + 1 rounded up to whole chunks).
 CHUNK = 256
+# Batches of at most SMALL_BATCH runs use chunks of SMALL_CHUNK samples. XLA's CPU
+# runtime runs a loop body's kernels one after the other in the calling thread,
+# without its dependency-graph executor, only when every buffer the body touches
+# is at most 512 bytes; the scan's per-chunk slices of u are such buffers. Measured
+# on one run: 2.1 us per sample with chunks of 256, 1.4 us with 16 (64: 2.4 us).
+SMALL_BATCH, SMALL_CHUNK = 4, 16
 
 
 class Gains(NamedTuple):
@@ -122,11 +128,16 @@ def _gain_matrices(gains: Gains, n: int) -> list:
     return [_gain_matrix(getattr(gains, f), n, f) for f in Gains._fields]
 
 
-def default_bounds(eps: float = 0.3, T: float = 2.0 * math.pi, num: int = 100_001):
-    """SPEC's CO box: Q_max_i = max_t |q_d,i(t)| + eps, Q_min = -Q_max. Returns (Q_min, Q_max)."""
+def default_bounds(eps=0.3, T: float = 2.0 * math.pi, num: int = 100_001,
+                   reference: Callable = paper_desired):
+    """SPEC's CO box: Q_max_i = max_t |q_d,i(t)| + eps, Q_min = -Q_max. Returns (Q_min, Q_max).
+
+    ``eps`` may be a scalar (boxes of shape (n,)) or an array (B,) (boxes (B, n));
+    the maximum is taken over ``num`` points of [0, T] of ``reference``.
+    """
     t = np.linspace(0.0, T, num)
-    q_d = np.asarray(paper_desired(t)[0])
-    q_max = np.max(np.abs(q_d), axis=0) + eps
+    peak = np.max(np.abs(np.asarray(reference(t)[0], dtype=np.float64)), axis=0)
+    q_max = peak + np.asarray(eps, dtype=np.float64)[..., None]
     return -q_max, q_max
 
 
@@ -621,10 +632,8 @@ def prepare(
         bad = ~np.isfinite(m) | (m < 0)
         if bad.any():
             raise ValueError(f"gains.{field}: entries must be finite and >= 0, got {m[bad][0]!r}")
-    if bounds is None:
-        boxes = [default_bounds(e, T) for e in eps_b]
-        q_min = np.stack([b[0] for b in boxes])
-        q_max = np.stack([b[1] for b in boxes])
+    if bounds is None:  # one evaluation of the reference for the whole batch
+        q_min, q_max = default_bounds(eps_b, T, reference=reference)
     else:
         q_min = _per_run(bounds[0], B, "bounds.q_min", (n,))
         q_max = _per_run(bounds[1], B, "bounds.q_max", (n,))
@@ -642,7 +651,7 @@ def prepare(
         n=n, N=N, dt_eff=T / N, substeps=int(substeps),
         shared_kinematics=_same_kinematics(robot, estimate),
         diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
-        tie=True, dtype=dtype, chunk=min(CHUNK, N + 1),
+        tie=True, dtype=dtype, chunk=min(SMALL_CHUNK if B <= SMALL_BATCH else CHUNK, N + 1),
         robot=_Frozen(robot), estimate=_Frozen(estimate),
         reference=reference, disturbance=disturbance,
     )

@@ -2,6 +2,7 @@
 
 import math
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -216,6 +217,25 @@ def test_default_bounds_match_spec():
     q_min, q_max = jilc.default_bounds(0.3)
     np.testing.assert_allclose(q_max, [4.3, 2.3, 1.1], atol=1e-9)
     np.testing.assert_allclose(q_min, -q_max)
+    # per run (B,) eps -> (B, n) boxes, the same as one call per run
+    eps = np.array([0.3, 0.1, 1.0])
+    q_min_b, q_max_b = jilc.default_bounds(eps)
+    assert q_max_b.shape == (3, 3)
+    for b, e in enumerate(eps):
+        np.testing.assert_array_equal(q_max_b[b], jilc.default_bounds(e)[1])
+
+
+def test_default_box_follows_the_runs_reference():
+    """SPEC: Q_max = max_t |q_d(t)| + eps of the reference the run tracks."""
+    def slow(t):
+        t = jnp.asarray(t)[..., None]
+        amp = jnp.array([1.0, 0.5, 0.25])
+        return amp * jnp.sin(t), amp * jnp.cos(t), -amp * jnp.sin(t)
+
+    batch = ilc.prepare(jilc.paper_robot(), jilc.paper_estimate(), SET1, ["co", "co"], dt=0.01,
+                        eps=np.array([0.3, 0.2]), reference=slow)
+    np.testing.assert_allclose(batch.q_max, [[1.3, 0.8, 0.55], [1.2, 0.7, 0.45]], atol=1e-9)
+    np.testing.assert_allclose(batch.q_min, -batch.q_max)
 
 
 # --- checkpoints and resume -----------------------------------------------------------
