@@ -229,17 +229,22 @@ def _make_trial(st: _Static):
 
     robot, estimate = st.robot.robot, st.estimate.robot
 
-    def acceleration(p, u_j, sig, q, qd, keep_Ahat=False):
+    def acceleration(p, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None):
         """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q).
 
-        ``sig`` holds the reference and disturbance at the stage time, ``signals(t)``.
+        ``sig`` holds the reference and disturbance at the stage time, ``signals(t)``;
+        ``eta`` optionally the scaled disturbance of that time, from an earlier stage.
 
-        Everything up to the linear solve is one multi-output fusion (``la.tie``):
-        kinematics, A(q), Ahat(q), the RNEA bias forces and the control are
-        computed once per sample and stage, and only A, the right-hand side (and
-        Ahat, when the learning update needs it) are materialised.
+        The stage is one multi-output fusion (``la.tie``): kinematics, A(q), Ahat(q),
+        the RNEA bias forces, the control and Cramer's rule up to its division are
+        computed once, and only q'' in two parts (see ``la.adjugate_solve``), Ahat
+        when the learning update needs it, the scaled disturbance, and ``extra``
+        (values of the caller's that would otherwise be kernels of their own) are
+        materialised. Returns (qdd, Ahat, (q_d, qd_d, qdd_d, e, ed), eta, extra).
         """
-        q_d, qd_d, qdd_d, eta = sig  # signals(t) of the stage time
+        q_d, qd_d, qdd_d, eta_t = sig  # signals(t) of the stage time
+        if eta is None:
+            eta = [p.disturbance_scale * eta_t[i] for i in range(n)]
         trig = [la.sincos(qi) for qi in q]
         chain = dyn._kinematics(robot, q, trig)
         chain_hat = chain if st.shared_kinematics else dyn._kinematics(estimate, q, trig)
@@ -251,18 +256,18 @@ def _make_trial(st: _Static):
         fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
         bias = dyn._rnea(robot, chain, qd, None, gravity=True)
         fric = dyn._friction(robot, qd)
-        rhs = [u_j[i] + fb[i] + p.disturbance_scale * eta[i] - bias[i] - fric[i] for i in range(n)]
+        rhs = [u_j[i] + fb[i] + eta[i] - bias[i] - fric[i] for i in range(n)]
+        Ahat_low = la.lower(Ahat) if keep_Ahat else None
         if not st.tie:
             qdd = la.spd_solve(A, rhs)
         elif n <= 3:  # the fusion ends at x = num * r (Cramer), its consumers multiply
-            num, r, Ahat_low = la.tie((*la.adjugate_solve(A, rhs), la.lower(Ahat) if keep_Ahat else None))
+            num, r, Ahat_low, eta, extra = la.tie((*la.adjugate_solve(A, rhs), Ahat_low, eta, extra))
             qdd = [la.mul(x, r) for x in num]
-            Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
         else:  # Cholesky: n square roots and divisions, each materialised by a tie
-            A_low, rhs, Ahat_low = la.tie((la.lower(A), rhs, la.lower(Ahat) if keep_Ahat else None))
+            A_low, rhs, Ahat_low, eta, extra = la.tie((la.lower(A), rhs, Ahat_low, eta, extra))
             qdd = la.tie(la.spd_solve(la.symmetric(A_low), rhs))
-            Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
-        return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed)
+        Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
+        return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed), eta, extra
 
     def rk4(p, u_j, sig, q, qd, k1):
         """``substeps`` classic RK4 steps from t_j; ``k1`` is the first stage's q''.
@@ -274,10 +279,10 @@ def _make_trial(st: _Static):
             v1 = qd
             q2 = [q[i] + 0.5 * h * v1[i] for i in range(n)]
             v2 = [qd[i] + 0.5 * h * a1[i] for i in range(n)]
-            a2 = acceleration(p, u_j, sig[2 * s + 1], q2, v2)[0]
+            a2, _, _, eta, _ = acceleration(p, u_j, sig[2 * s + 1], q2, v2)
             q3 = [q[i] + 0.5 * h * v2[i] for i in range(n)]
             v3 = [qd[i] + 0.5 * h * a2[i] for i in range(n)]
-            a3 = acceleration(p, u_j, sig[2 * s + 1], q3, v3)[0]
+            a3 = acceleration(p, u_j, sig[2 * s + 1], q3, v3, eta=eta)[0]  # same time as a2
             q4 = [q[i] + h * v3[i] for i in range(n)]
             v4 = [qd[i] + h * a3[i] for i in range(n)]
             a4 = acceleration(p, u_j, sig[2 * s + 2], q4, v4)[0]
@@ -338,11 +343,14 @@ def _make_trial(st: _Static):
                 sig = la.tie(sig)
             q, qd = c["q"], c["qd"]
             alive = c["alive"] & (j <= st.N)  # samples past N only pad the last chunk
-            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed) = acceleration(p, u_j, sig[0], q, qd, keep_Ahat=True)
+            # ||e|| of the sampled state is materialised with the first stage (a square
+            # root with several users would be a kernel of its own).
+            norm_e = jnp.sqrt(sum((sig[0][0][i] - q[i]) ** 2 for i in range(n)))
+            qdd, Ahat, (q_d, qd_d, qdd_d, e, ed), _, norm_e = acceleration(
+                p, u_j, sig[0], q, qd, keep_Ahat=True, extra=norm_e)
 
             # Constraint check on the sampled state x_j (SPEC section 3).
             abs_e = [jnp.abs(ei) for ei in e]
-            norm_e = jnp.sqrt(sum(ei * ei for ei in e))
             bea_cut = norm_e >= p.eps
             outside = [(q[i] <= p.q_min[i]) | (q[i] >= p.q_max[i]) for i in range(n)]
             co_cut = outside[0]
