@@ -2,8 +2,10 @@
 
 A trial-step is one sample of one run (one RK4 step when substeps = 1). Every
 timing is taken after a warm-up call (compile excluded, reported separately) as the
-best of ``--repeat`` calls of one batched ILC iteration (trial + learning update).
-The batch mixes BEA and CO runs of the paper's gain sets on the paper arm.
+best of ``--repeat`` calls of one batched ILC iteration (trial + learning update),
+or of as many as fill one second when a call is short. The batch mixes BEA and CO
+runs of the paper's gain sets on the paper arm. The NumPy reference is timed on
+1000 samples (best of 3) at batch <= 64, on 20 samples (once) at larger batches.
 
     python -m jilc.bench                      # the default suite
     python -m jilc.bench --batch 1024 --dt 1e-3 --json
@@ -62,8 +64,11 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     lowered = ilc._iteration.lower(st, p, fresh_u(), active, False)
     compiled = lowered.compile()
     compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
     out = compiled(p, fresh_u(), active, False)
     jax.block_until_ready(out)
+    # short calls are repeated for at least a second in all (best of them is kept)
+    repeat = max(repeat, min(50, math.ceil(1.0 / max(time.perf_counter() - t0, 1e-3))))
     best = math.inf
     for _ in range(repeat):
         del out  # the previous u_{k+1}: one feed-forward at a time, as in run_ilc
@@ -102,19 +107,21 @@ def bench_forward_dynamics(B: int = 1024, repeat: int = 20) -> float:
     return best
 
 
-def bench_numpy(B: int, dt: float, samples: int = 200) -> dict:
-    """The plain NumPy reference: B single runs of a ``samples``-long trial."""
+def bench_numpy(B: int, dt: float, samples: int = 200, repeat: int = 1) -> dict:
+    """The plain NumPy reference: B single runs of a ``samples``-long trial (best of ``repeat``)."""
     import jilc
     from jilc import numpy_ref as nr
 
     robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
     gains, algos = _batch(B)
     u = np.zeros((samples + 1, 3))
-    t0 = time.perf_counter()
-    for b in range(B):
-        g = [getattr(gains, f)[b] for f in ("Kp", "Kv", "Lp", "Lv")]
-        nr.trial(robot, estimate, *g, u, dt_eff=dt, N=samples, algorithm=algos[b], eps=1e9)
-    elapsed = time.perf_counter() - t0
+    elapsed = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for b in range(B):
+            g = [getattr(gains, f)[b] for f in ("Kp", "Kv", "Lp", "Lv")]
+            nr.trial(robot, estimate, *g, u, dt_eff=dt, N=samples, algorithm=algos[b], eps=1e9)
+        elapsed = min(elapsed, time.perf_counter() - t0)
     return dict(impl="numpy", batch=B, dt=dt, substeps=1, dtype="float64", devices=1,
                 trial_steps_per_s=B * (samples + 1) / elapsed,
                 s_per_iteration=elapsed * (round(2 * math.pi / dt) + 1) / (samples + 1),
@@ -178,7 +185,7 @@ def main(argv=None) -> int:
         print(f"jax   B=1 dt={args.single_dt:g}: {row['s_per_iteration']:.3f} s per ILC iteration",
               file=sys.stderr)
     for B in args.numpy_batch:
-        row = bench_numpy(B, args.dt, samples=200 if B <= 64 else 20)
+        row = bench_numpy(B, args.dt, samples=1000 if B <= 64 else 20, repeat=3 if B <= 64 else 1)
         results.append(row)
         jax_row = max((r for r in results if r["impl"] == "jax" and r["batch"] == B
                        and r["dt"] == args.dt and r["dtype"] == "float64"),
