@@ -41,9 +41,9 @@ __all__ = [
 class _Link(NamedTuple):
     R: la.Mat  # link orientation R_i (body -> frame of link 1)
     z: la.Vec  # joint axis R_{i-1} e_i
-    p: la.Vec  # world position of joint i
-    r: la.Vec  # world vector R_i rho_i, joint i -> joint i+1
-    s: la.Vec  # world vector R_i c_i, joint i -> centre of mass i
+    p: la.Vec  # position of joint i
+    r: la.Vec  # vector R_i rho_i, joint i -> joint i+1
+    s: la.Vec  # vector R_i c_i, joint i -> centre of mass i
 
 
 def _param(field, *idx):
@@ -98,8 +98,8 @@ def _kinematics(robot: Robot, q: list, trig=None) -> _Chain:
     return _Chain(links, gravity)
 
 
-def _inertia_world(robot: Robot, i: int, R: la.Mat, v: la.Vec) -> la.Vec:
-    """R_i I_i R_i^T v: link i's COM inertia in world axes times v."""
+def _inertia_fixed(robot: Robot, i: int, R: la.Mat, v: la.Vec) -> la.Vec:
+    """R_i I_i R_i^T v: link i's COM inertia in the fixed frame (that of link 1) times v."""
     I = tuple(tuple(_param(robot.inertias, i, k, m) for m in range(3)) for k in range(3))
     return la.matvec(R, la.matvec(I, la.matTvec(R, v)))
 
@@ -113,7 +113,7 @@ def _mass_matrix(robot: Robot, chain: _Chain) -> list:
         com = la.vadd(links[i].p, links[i].s)
         m = _param(robot.masses, i)
         Jv = [la.cross(links[j].z, la.vsub(com, links[j].p)) for j in range(i + 1)]
-        IJw = [_inertia_world(robot, i, links[i].R, links[j].z) for j in range(i + 1)]
+        IJw = [_inertia_fixed(robot, i, links[i].R, links[j].z) for j in range(i + 1)]
         for j in range(i + 1):
             for k in range(j + 1):
                 term = la.add(la.mul(m, la.dot(Jv[j], Jv[k])), la.dot(links[j].z, IJw[k]))
@@ -148,8 +148,8 @@ def _rnea(robot: Robot, chain: _Chain, qd, qdd, gravity: bool) -> list:
         ac = la.vadd(a, la.vadd(la.cross(wd, link.s), la.cross(w, la.cross(w, link.s))))
         a = la.vadd(a, la.vadd(la.cross(wd, link.r), la.cross(w, la.cross(w, link.r))))
         f = la.scale(_param(robot.masses, i), ac)  # net force on link i
-        Iwd = _inertia_world(robot, i, link.R, wd)
-        Iw = _inertia_world(robot, i, link.R, w)
+        Iwd = _inertia_fixed(robot, i, link.R, wd)
+        Iw = _inertia_fixed(robot, i, link.R, w)
         nc = la.vadd(Iwd, la.cross(w, Iw))  # net moment about the COM
         forces.append((f, nc))
     tau = [None] * n
