@@ -290,8 +290,11 @@ def _make_trial(st: _Static):
             qd = [qd[i] + (h / 6.0) * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(n)]
         return q, qd
 
-    def trial(p: _Params, u, active, record: bool):
+    def trial(p: _Params, u, active, record: bool, learn: bool = True):
         """One trial k for every run; returns (u_{k+1}, stats[, q trajectory]).
+
+        With ``learn`` False the trial only measures (u_{k+1} is u_k, and no second
+        feed-forward is allocated on device).
 
         Args:
           u: tuple of n arrays (N+1, B), the feed-forward u_k on the grid.
@@ -427,14 +430,18 @@ def _make_trial(st: _Static):
             js = start + jnp.arange(C, dtype=jnp.int32)
             u_c = tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u)
             c, (u_c, q_c) = jax.lax.scan(body, c, (js, u_c))
-            u_next = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(u_next, u_c))
+            if learn:
+                u_next = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(u_next, u_c))
             if record:
                 traj = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(traj, q_c))
             return k + 1, c, u_next, traj
 
         traj0 = tuple(jnp.zeros_like(x) for x in u) if record else None
         k_end, c, u_next, q_traj = jax.lax.while_loop(
-            more, chunk, (jnp.asarray(0, jnp.int32), pack(init), tuple(jnp.copy(x) for x in u), traj0))
+            more, chunk, (jnp.asarray(0, jnp.int32), pack(init), tuple(jnp.copy(x) for x in u) if learn else None,
+                          traj0))
+        if not learn:
+            u_next = u
         c = unpack(c)
         if record:  # after the last chunk run, the recorded position stays frozen
             rows = jnp.arange(st.samples)[:, None]
@@ -457,11 +464,14 @@ def trace_count() -> int:
     return _TRACES["iteration"]
 
 
-@functools.partial(jax.jit, static_argnames=("st", "record"), donate_argnames=("u",))
-def _iteration(st: _Static, p: _Params, u, active, last, record=False):
-    """Trial k and update for the whole batch; runs that finish keep their u_k."""
+@functools.partial(jax.jit, static_argnames=("st", "record", "learn"), donate_argnames=("u",))
+def _iteration(st: _Static, p: _Params, u, active, last, record=False, learn=True):
+    """Trial k and update for the whole batch; runs that finish keep their u_k.
+
+    ``learn=False`` only measures the trial (the returned u is u_k).
+    """
     _TRACES["iteration"] += 1
-    u_next, stats, q_traj = _make_trial(st)(p, u, active, record)
+    u_next, stats, q_traj = _make_trial(st)(p, u, active, record, learn)
     n = st.n
     full = stats.j_star == st.N + 1
     goal = active & full & ~stats.diverged
@@ -684,8 +694,7 @@ _STATE_SHAPES = {
     "stop_joint": lambda B, N, n, K, M: (B, K), "max_abs_error": lambda B, N, n, K, M: (B, K, n),
     "error_norm_max": lambda B, N, n, K, M: (B, K), "iterations": lambda B, N, n, K, M: (B,),
     "converged": lambda B, N, n, K, M: (B,), "diverged": lambda B, N, n, K, M: (B,),
-    "q_last": lambda B, N, n, K, M: (B, N + 1, n),
-}
+}  # with saved trajectories also "q_last" (B, N+1, n) and "traj" (B, K, M, n)
 
 
 def _restore(state: dict, B, N, n, K, traj_idx) -> dict:
@@ -699,21 +708,25 @@ def _restore(state: dict, B, N, n, K, traj_idx) -> dict:
                              f"(expected {shape(B, N, n, K, M)}); the checkpoint is of another config")
         out[key] = value
     if M:
-        if "traj" not in state or np.shape(state["traj"]) != (B, K, M, n):
-            raise ValueError("resume_from.traj: missing or of another shape; the checkpoint is of another config")
-        out["traj"] = np.array(state["traj"])
+        for key, shape in (("q_last", (B, N + 1, n)), ("traj", (B, K, M, n))):
+            if key not in state or np.shape(state[key]) != shape:
+                raise ValueError(f"resume_from.{key}: missing or of another shape; "
+                                 "the checkpoint is of another config")
+            out[key] = np.array(state[key])
     return out
 
 
 def memory_estimate(B: int, N: int, n: int, K: int, M: int = 0) -> int:
     """Bytes a run of B runs on N+1 samples needs at its peak (float64), roughly.
 
-    The feed-forward lives on the sample grid: u_k, u_{k+1} and the recorded
-    positions are (N+1, B, n) each, with host copies of u and q; histories are
-    (B, K, n); saved trajectories (B, K, M, n).
+    The feed-forward lives on the sample grid: u_k and u_{k+1} are (N+1, B, n) each
+    on device during a trial; at the end the results' u and q are on the host while
+    u and the recorded positions are on device (four grids; measured at B = 4096,
+    dt = 1e-3: 2.8 GB with 0.6 GB per grid). Histories are (B, K, n); saved
+    trajectories (B, K, M, n) and the last trial's positions on the host.
     """
     grid = 8 * (N + 1) * B * n
-    return 6 * grid + 8 * B * K * (2 * n + 4) + 8 * B * K * M * n
+    return 4 * grid + 8 * B * K * (2 * n + 4) + (8 * B * K * M * n + grid if M else 0)
 
 
 def available_memory() -> int | None:
@@ -827,19 +840,30 @@ def run_ilc(
     else:
         s = dict(
             next_k=0,
-            u=np.zeros((N + 1, B, n)),  # (3.4): u_0 = 0
+            u=None,  # (3.4): u_0 = 0, made on device below; the host copy only for checkpoints
             active=np.ones((B,), bool),
             stop_time=np.full((B, K), np.nan), cut=np.zeros((B, K), bool),
             stop_joint=np.full((B, K), -1, np.int64), max_abs_error=np.full((B, K, n), np.nan),
             error_norm_max=np.full((B, K), np.nan), iterations=np.full((B,), -1, np.int64),
             converged=np.zeros((B,), bool), diverged=np.zeros((B,), bool),
-            q_last=np.zeros((B, N + 1, n)),
         )
         if every:
+            s["q_last"] = np.zeros((B, N + 1, n))
             s["traj"] = np.full((B, K, len(traj_idx), n), np.nan)
     active = s["active"]
-    u = tuple(place.put(x, fill=0.0) for x in pad_samples(st, [s["u"][:, :, i] for i in range(n)]))
+    if s["u"] is None:
+        u = tuple(place.put(jnp.zeros((st.samples, B), st.dtype), fill=0.0) for _ in range(n))
+    else:
+        u = tuple(place.put(x, fill=0.0) for x in pad_samples(st, [s["u"][:, :, i] for i in range(n)]))
     host = lambda x: np.asarray(place.take(x)[: N + 1], np.float64)  # device (samples, B) -> host (N+1, B)
+
+    def runs_first(xs) -> np.ndarray:
+        """n device arrays (samples, B) -> one host array (B, N+1, n), a joint at a time."""
+        out = np.empty((B, N + 1, n))
+        for i, x in enumerate(xs):
+            out[:, :, i] = place.take(x)[: N + 1].T
+        return out
+
     for k in range(s["next_k"], K):
         if not active.any():
             break
@@ -873,15 +897,18 @@ def run_ilc(
             checkpoint(s)
     stop_time, cut, stop_joint = s["stop_time"], s["cut"], s["stop_joint"]
     max_abs, norm_max, iterations = s["max_abs_error"], s["error_norm_max"], s["iterations"]
-    converged, diverged, q_last, traj = s["converged"], s["diverged"], s["q_last"], s.get("traj")
+    converged, diverged, q_last, traj = s["converged"], s["diverged"], s.get("q_last"), s.get("traj")
     K_run = int(iterations.max()) + 1
 
+    u_final = runs_first(u)
     if not every:
-        # The trajectory of each run's last trial: rerun it once with its final u.
+        # The trajectory of each run's last trial: rerun it once with its final u,
+        # measuring only (u is donated to it; its host copy is above).
         everyone = place.put(np.ones((B,), bool), fill=False)
-        u_copy = tuple(jnp.array(x) for x in u)
-        _, _, _, q_traj = _iteration(st, p, u_copy, everyone, True, record=True)
-        q_last = np.stack([host(x) for x in q_traj], axis=-1).transpose(1, 0, 2)
+        _, _, _, q_traj = _iteration(st, p, u, everyone, True, record=True, learn=False)
+        del u
+        q_last = runs_first(q_traj)
+        del q_traj
 
     return IlcResult(
         algorithm=tuple(algos),
@@ -889,7 +916,7 @@ def run_ilc(
         converged=converged, diverged=diverged,
         stop_time=stop_time[:, :K_run], cut=cut[:, :K_run], stop_joint=stop_joint[:, :K_run],
         max_abs_error=max_abs[:, :K_run], error_norm_max=norm_max[:, :K_run],
-        u=np.stack([host(x) for x in u], axis=-1).transpose(1, 0, 2),
+        u=u_final,
         q=q_last,
         t=np.arange(N + 1) * st.dt_eff,
         traj=None if traj is None else traj[:, :K_run],

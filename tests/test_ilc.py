@@ -259,6 +259,45 @@ def test_resume_from_checkpoint_equals_uninterrupted_run():
         jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co"], resume_from=states[2], **dict(kw, dt=0.05))
 
 
+def test_last_trial_positions_rerun_equal_the_recorded_ones():
+    """Without saved trajectories, q of the last trial comes from one measuring rerun
+    (learn=False, u donated); it must equal what recording every trial gives."""
+    gains = jilc.stack_gains([SET1, jilc.paper_gains("set2"), SET1])
+    kw = dict(dt=DT, max_iterations=6)
+    rerun = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co", "ilc"], **kw)
+    recorded = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co", "ilc"], save_trajectories=1, **kw)
+    np.testing.assert_array_equal(rerun.q, recorded.q)
+    np.testing.assert_array_equal(rerun.u, recorded.u)
+    assert rerun.q.flags.c_contiguous and rerun.u.flags.c_contiguous
+
+
+def test_resume_without_saved_trajectories():
+    kw = dict(dt=DT, max_iterations=5)
+    states = []
+    full = jilc.run_ilc(ROBOT, ESTIMATE, SET1, ["bea", "co"], checkpoint=lambda s: states.append(
+        {k: np.copy(v) for k, v in s.items()}), **kw)
+    assert "q_last" not in states[0] and states[0]["u"].shape == (full.t.size, 2, 3)
+    resumed = jilc.run_ilc(ROBOT, ESTIMATE, SET1, ["bea", "co"], resume_from=states[1], **kw)
+    for field in ("iterations", "max_abs_error", "u", "q"):
+        np.testing.assert_array_equal(getattr(resumed, field), getattr(full, field), err_msg=field)
+
+
+def test_measuring_iteration_leaves_u_and_matches_the_learning_one():
+    batch = ilc.prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=DT)
+    st, B = batch.st, 2
+    u0 = np.random.default_rng(0).normal(size=(st.samples, B))
+    args = lambda: tuple(jnp.asarray(u0 * (i + 1)) for i in range(3))
+    active = jnp.ones(B, bool)
+    u_learn, s_learn, _, q_learn = ilc._iteration(st, batch.p, args(), active, False, record=True)
+    u_meas, s_meas, _, q_meas = ilc._iteration(st, batch.p, args(), active, False, record=True, learn=False)
+    for i in range(3):
+        np.testing.assert_array_equal(np.asarray(u_meas[i]), u0 * (i + 1))
+        np.testing.assert_array_equal(np.asarray(q_meas[i]), np.asarray(q_learn[i]))
+    assert not np.array_equal(np.asarray(u_learn[0]), u0)
+    for a, b in zip(s_learn, s_meas):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_memory_estimate_refuses_a_batch_that_cannot_fit():
     with pytest.raises(ValueError, match=r"batch: .* GiB of memory, .* GiB are available"):
         ilc.check_memory(B=10**6, N=628318, n=3, K=100)
