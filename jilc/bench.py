@@ -2,8 +2,9 @@
 
 A trial-step is one sample of one run (one RK4 step when substeps = 1). Every
 timing is taken after a warm-up call (compile excluded, reported separately) as the
-best of ``--repeat`` calls of one batched ILC iteration (trial + learning update),
-or of as many as fill one second when a call is short. The batch mixes BEA and CO
+best of ``--repeat`` calls of ``--iterations`` consecutive batched ILC iterations
+(trial + learning update; default 1), or of as many calls as fill one second when
+a call is short. The batch mixes BEA and CO
 runs of the paper's gain sets on the paper arm. The NumPy reference is timed on
 1000 samples (best of 3) at batch <= 64, on 20 samples (once) at larger batches.
 
@@ -37,8 +38,13 @@ def _batch(B: int):
 
 
 def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: int | None = None,
-              dtype: str = "float64") -> dict:
-    """Time one batched ILC iteration of B runs; returns a result row."""
+              dtype: str = "float64", iterations: int = 1) -> dict:
+    """Time batched ILC iterations of B runs; returns a result row.
+
+    Each repeat runs ``iterations`` consecutive iterations from u_0 = 0, feeding
+    u_{k+1} back as the next u_k; the row reports the best repeat's mean seconds per
+    iteration.
+    """
     import jax
     import jax.numpy as jnp
 
@@ -69,23 +75,26 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     jax.block_until_ready(out)
     # short calls are repeated for at least a second in all (best of them is kept)
     repeat = max(repeat, min(50, math.ceil(1.0 / max(time.perf_counter() - t0, 1e-3))))
-    best = math.inf
+    best, j_stars = math.inf, [out[1].j_star]
     for _ in range(repeat):
         del out  # the previous u_{k+1}: one feed-forward at a time, as in run_ilc
         u = fresh_u()
         jax.block_until_ready(u)
         t0 = time.perf_counter()
-        out = compiled(p, u, active, False)
+        for _ in range(iterations):
+            out = compiled(p, u, active, False)
+            u = out[0]  # u_{k+1} is the next trial's u_k (the old one was donated)
+            j_stars.append(out[1].j_star)
         jax.block_until_ready(out)
-        best = min(best, time.perf_counter() - t0)
-    j_star = place.take(out[1].j_star)
-    del out
-    if not np.all(j_star == N + 1):
-        raise RuntimeError(f"bench: {int(np.sum(j_star != N + 1))} of {B} trials were cut; the count would be wrong")
+        best = min(best, (time.perf_counter() - t0) / iterations)
+    del out, u
+    cut = max(int(np.sum(place.take(j) != N + 1)) for j in j_stars)
+    if cut:
+        raise RuntimeError(f"bench: {cut} of {B} trials were cut; the count would be wrong")
     steps = B * (N + 1)
     return dict(impl="jax", batch=B, dt=dt, substeps=substeps, dtype=dtype,
                 devices=place.devices, trial_steps_per_s=steps / best,
-                s_per_iteration=best, compile_s=compile_s)
+                s_per_iteration=best, compile_s=compile_s, iterations=iterations)
 
 
 def bench_forward_dynamics(B: int = 1024, repeat: int = 20) -> float:
@@ -158,6 +167,8 @@ def main(argv=None) -> int:
                         help="dt of the end-to-end paper table (0 skips it)")
     parser.add_argument("--numpy-batch", type=int, nargs="*", default=[1, 1024])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--iterations", type=int, default=1,
+                        help="consecutive ILC iterations timed per repeat (u fed back); per-iteration mean")
     parser.add_argument("--devices", type=int, nargs="*", default=None,
                         help="device counts to compare (default: automatic per batch size; "
                              "the largest batch is also run on 1 device when more are available)")
@@ -174,13 +185,13 @@ def main(argv=None) -> int:
         if args.devices is None and B == max(args.batch) and len(jax.devices()) > 1 and B >= 64:
             counts = [1, None]
         for devices, dtype in [(d, t) for t in args.dtype for d in counts]:
-            row = bench_jax(B, args.dt, args.substeps, args.repeat, devices, dtype)
+            row = bench_jax(B, args.dt, args.substeps, args.repeat, devices, dtype, args.iterations)
             results.append(row)
             print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps} {dtype} devices={row['devices']}: "
                   f"{row['trial_steps_per_s']:.3e} trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, "
                   f"compile {row['compile_s']:.1f} s", file=sys.stderr)
     if args.single_dt:
-        row = bench_jax(1, args.single_dt, 1, max(1, args.repeat - 1))
+        row = bench_jax(1, args.single_dt, 1, max(1, args.repeat - 1), iterations=args.iterations)
         results.append(row)
         print(f"jax   B=1 dt={args.single_dt:g}: {row['s_per_iteration']:.3f} s per ILC iteration",
               file=sys.stderr)

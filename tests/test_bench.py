@@ -8,7 +8,7 @@ import sys
 def test_bench_json_schema():
     proc = subprocess.run(
         [sys.executable, "-m", "jilc.bench", "--batch", "2", "--dt", "0.01", "--single-dt", "0",
-         "--paper-dt", "0", "--numpy-batch", "2", "--repeat", "1", "--json"],
+         "--paper-dt", "0", "--numpy-batch", "2", "--repeat", "1", "--iterations", "2", "--json"],
         capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -20,4 +20,6 @@ def test_bench_json_schema():
         assert set(r) >= {"impl", "batch", "dt", "substeps", "dtype", "devices", "trial_steps_per_s",
                           "s_per_iteration", "compile_s"}
         assert r["trial_steps_per_s"] > 0 and r["batch"] == 2
+        if r["impl"] == "jax":
+            assert r["iterations"] == 2
     assert out["peak_rss_mb"] > 0
