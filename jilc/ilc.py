@@ -66,6 +66,10 @@ CHUNK = 256
 # is at most 512 bytes; the scan's per-chunk slices of u are such buffers. Measured
 # on one run: 2.1 us per sample with chunks of 256, 1.4 us with 16 (64: 2.4 us).
 SMALL_BATCH, SMALL_CHUNK = 4, 16
+# Substeps per sample written out in the trial's code; more run in a fori_loop, so
+# that compile time does not grow with their number (written out: 4.8 s at 4
+# substeps, 11 s at 10).
+UNROLL_SUBSTEPS = 2
 
 
 class Gains(NamedTuple):
@@ -269,25 +273,49 @@ def _make_trial(st: _Static):
         Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
         return qdd, Ahat, (q_d, qd_d, qdd_d, e, ed), eta, extra
 
-    def rk4(p, u_j, sig, q, qd, k1):
-        """``substeps`` classic RK4 steps from t_j; ``k1`` is the first stage's q''.
+    def rk4(p, u_j, sig, q, qd, k1, t):
+        """``substeps`` classic RK4 steps of h from t_j = ``t``; ``k1`` is the first
+        stage's q''.
 
-        ``sig[m]`` are the signals at t_j + m h / 2, m = 0 .. 2 substeps.
+        ``sig[m]`` are the signals at t_j + m h / 2 for the substeps written out:
+        all of them up to UNROLL_SUBSTEPS substeps, else the first; the others run
+        in a ``fori_loop`` (compile time independent of their number) and evaluate
+        their own signals.
         """
-        for s in range(st.substeps):
-            a1 = k1 if s == 0 else acceleration(p, u_j, sig[2 * s], q, qd)[0]
-            v1 = qd
-            q2 = [q[i] + 0.5 * h * v1[i] for i in range(n)]
-            v2 = [qd[i] + 0.5 * h * a1[i] for i in range(n)]
-            a2, _, _, eta, _ = acceleration(p, u_j, sig[2 * s + 1], q2, v2)
-            q3 = [q[i] + 0.5 * h * v2[i] for i in range(n)]
-            v3 = [qd[i] + 0.5 * h * a2[i] for i in range(n)]
-            a3 = acceleration(p, u_j, sig[2 * s + 1], q3, v3, eta=eta)[0]  # same time as a2
-            q4 = [q[i] + h * v3[i] for i in range(n)]
-            v4 = [qd[i] + h * a3[i] for i in range(n)]
-            a4 = acceleration(p, u_j, sig[2 * s + 2], q4, v4)[0]
-            q = [q[i] + (h / 6.0) * (v1[i] + 2.0 * (v2[i] + v3[i]) + v4[i]) for i in range(n)]
-            qd = [qd[i] + (h / 6.0) * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(n)]
+        if st.substeps <= UNROLL_SUBSTEPS:
+            for s in range(st.substeps):
+                q, qd = rk4_step(p, u_j, sig[2 * s: 2 * s + 3], q, qd, k1 if s == 0 else None)
+            return q, qd
+        q, qd = rk4_step(p, u_j, sig[:3], q, qd, k1)
+
+        def substep(s, state):
+            t_s = t + s.astype(st.dtype) * h
+            sig_s = [signals(t_s + m * (0.5 * h)) for m in range(3)]
+            if st.tie:
+                sig_s = la.tie(sig_s)
+            q_s, qd_s = rk4_step(p, u_j, sig_s, list(state[0]), list(state[1]), None)
+            return tuple(q_s), tuple(qd_s)
+
+        q, qd = jax.lax.fori_loop(1, st.substeps, substep, (tuple(q), tuple(qd)))
+        return list(q), list(qd)
+
+    def rk4_step(p, u_j, sig, q, qd, a1=None):
+        """One classic RK4 step of h; ``sig`` = the signals at its start, middle and end;
+        ``a1`` the first stage's q'' when already known."""
+        if a1 is None:
+            a1 = acceleration(p, u_j, sig[0], q, qd)[0]
+        v1 = qd
+        q2 = [q[i] + 0.5 * h * v1[i] for i in range(n)]
+        v2 = [qd[i] + 0.5 * h * a1[i] for i in range(n)]
+        a2, _, _, eta, _ = acceleration(p, u_j, sig[1], q2, v2)
+        q3 = [q[i] + 0.5 * h * v2[i] for i in range(n)]
+        v3 = [qd[i] + 0.5 * h * a2[i] for i in range(n)]
+        a3 = acceleration(p, u_j, sig[1], q3, v3, eta=eta)[0]  # same time as a2
+        q4 = [q[i] + h * v3[i] for i in range(n)]
+        v4 = [qd[i] + h * a3[i] for i in range(n)]
+        a4 = acceleration(p, u_j, sig[2], q4, v4)[0]
+        q = [q[i] + (h / 6.0) * (v1[i] + 2.0 * (v2[i] + v3[i]) + v4[i]) for i in range(n)]
+        qd = [qd[i] + (h / 6.0) * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in range(n)]
         return q, qd
 
     def trial(p: _Params, u, active, record: bool, learn: bool = True):
@@ -341,7 +369,7 @@ def _make_trial(st: _Static):
             j, u_j = xs
             u_j = list(u_j)
             t = j.astype(st.dtype) * st.dt_eff
-            sig = [signals(t + m * (0.5 * h)) for m in range(2 * st.substeps + 1)]
+            sig = [signals(t + m * (0.5 * h)) for m in range(2 * min(st.substeps, UNROLL_SUBSTEPS) + 1)]
             if st.tie:  # the time-only signals of every stage, in one small fusion
                 sig = la.tie(sig)
             q, qd = c["q"], c["qd"]
@@ -402,7 +430,7 @@ def _make_trial(st: _Static):
             u_next = tuple(jnp.where(alive, u_j[i] + learn[i], u_j[i]) for i in range(n))
 
             # Integrate to t_{j+1} (zero-order hold of u_k(t_j)); frozen after j*.
-            q_new, qd_new = rk4(p, u_j, sig, q, qd, qdd)
+            q_new, qd_new = rk4(p, u_j, sig, q, qd, qdd, t)
             c = dict(
                 q=[jnp.where(alive, q_new[i], q[i]) for i in range(n)],
                 qd=[jnp.where(alive, qd_new[i], qd[i]) for i in range(n)],

@@ -122,6 +122,33 @@ def test_first_three_iterations_match_numpy_reference(algorithm):
     np.testing.assert_allclose(res.u[0], u_ref, rtol=0, atol=REF_RTOL * scale)
 
 
+@pytest.mark.parametrize("substeps", [2, 3])  # 2: written out; 3: the fori_loop over substeps
+def test_substeps_match_numpy_reference(substeps):
+    res = _single("bea", max_iterations=2, mu=1e-12, substeps=substeps)
+    ref = nr.run(ROBOT, ESTIMATE, *SET1, dt=DT, substeps=substeps, algorithm="bea", max_iterations=2,
+                 mu=1e-12)
+    np.testing.assert_array_equal(res.cut[0], ref["cut"])
+    np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=REF_RTOL)
+    scale = np.abs(ref["u_last"]).max()
+    np.testing.assert_allclose(res.u[0], ref["u_last"], rtol=0, atol=REF_RTOL * scale)
+    # and the substeps make a difference that the comparison can see
+    one = _single("bea", max_iterations=2, mu=1e-12)
+    assert np.abs(one.max_abs_error[0] - res.max_abs_error[0]).max() > 1e3 * REF_RTOL * np.abs(
+        res.max_abs_error[0]).max()
+
+
+def test_substeps_cost_no_memory():
+    """The feed-forward lives on the sample grid: 100 substeps per sample need the
+    device memory of one (XLA's own accounting of the compiled iteration)."""
+    sizes = {}
+    for substeps in (1, 100):
+        batch = ilc.prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=DT, substeps=substeps)
+        u = tuple(jnp.zeros((batch.st.samples, 2)) for _ in range(3))
+        m = ilc._iteration.lower(batch.st, batch.p, u, jnp.ones(2, bool), False).compile().memory_analysis()
+        sizes[substeps] = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+    assert sizes[100] <= 1.05 * sizes[1], sizes
+
+
 # --- batch == loop of single runs -----------------------------------------------------
 
 
