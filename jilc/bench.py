@@ -64,7 +64,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     active = place.put(np.ones((B,), bool), fill=False)
 
     def fresh_u():
-        return tuple(place.put(jnp.zeros((st.samples, B), dtype), fill=0.0) for _ in range(st.n))
+        return tuple(place.zeros((st.samples, B), dtype) for _ in range(st.n))
 
     t0 = time.perf_counter()
     lowered = ilc._iteration.lower(st, p, fresh_u(), active, False)

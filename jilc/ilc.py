@@ -880,7 +880,7 @@ def run_ilc(
             s["traj"] = np.full((B, K, len(traj_idx), n), np.nan)
     active = s["active"]
     if s["u"] is None:
-        u = tuple(place.put(jnp.zeros((st.samples, B), st.dtype), fill=0.0) for _ in range(n))
+        u = tuple(place.zeros((st.samples, B), st.dtype) for _ in range(n))
     else:
         u = tuple(place.put(x, fill=0.0) for x in pad_samples(st, [s["u"][:, :, i] for i in range(n)]))
     host = lambda x: np.asarray(place.take(x)[: N + 1], np.float64)  # device (samples, B) -> host (N+1, B)

@@ -57,6 +57,13 @@ class Placement:
             return x
         return jax.device_put(x, self._sharding(x.ndim))
 
+    def zeros(self, shape, dtype):
+        """Zeros of ``shape`` (batch axis last, padded) made in place on the devices."""
+        shape = tuple(shape[:-1]) + (self.padded,)
+        if self.mesh is None:
+            return jnp.zeros(shape, dtype)
+        return jnp.zeros(shape, dtype, device=self._sharding(len(shape)))
+
     def put_tree(self, tree):
         return jax.tree_util.tree_map(self.put, tree)
 

@@ -442,3 +442,16 @@ def test_float32_run_tracks_float64_to_single_precision():
 def test_bad_dtype_is_refused():
     with pytest.raises(ValueError, match=r"^dtype: .*'float16'"):
         _single("bea", dtype="float16")
+
+
+def test_placement_zeros_are_padded_and_sharded_in_place():
+    import jax
+    from jilc.parallel import Placement
+
+    devices = len(jax.devices())
+    place = Placement(5, devices)
+    z = place.zeros((7, 5), jnp.float32)
+    assert z.shape == (7, place.padded) and z.dtype == jnp.float32 and place.padded % devices == 0
+    assert not np.asarray(z).any()
+    ref = place.put(jnp.zeros((7, 5), jnp.float32), fill=0.0)
+    assert z.sharding.is_equivalent_to(ref.sharding, 2)
