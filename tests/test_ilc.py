@@ -401,6 +401,35 @@ def test_multi_output_fusion_tie_is_an_identity():
     assert st.tie
 
 
+def test_four_joint_chain_learns_and_batch_equals_single_runs():
+    """n > 3 takes the Cholesky path (its ties materialise A, then q''). A random
+    4-joint chain with an exact model tracking its own reference: unconstrained ILC
+    lowers the error in every iteration, and the batch equals its single runs."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_pinocchio import random_robot
+
+    robot = random_robot(2, 4)
+    amp = jnp.array([0.3, 0.2, 0.1, 0.1])
+
+    def reference(t):
+        t = jnp.asarray(t)[..., None]
+        return amp * jnp.sin(t), amp * jnp.cos(t), -amp * jnp.sin(t)
+
+    gains = jilc.Gains(*[np.full(4, v) for v in (100.0, 40.0, 50.0, 10.0)])
+    kw = dict(dt=DT, max_iterations=4, mu=1e-9, reference=reference,
+              disturbance=lambda t: 0.1 * reference(t)[0])
+    both = jilc.run_ilc(robot, robot, gains, ["ilc", "bea"], **kw)
+    err = both.error_norm_max[0]
+    assert np.all(np.diff(err) < 0) and err[-1] < 0.3 * err[0], err
+    for b, algorithm in enumerate(["ilc", "bea"]):
+        one = jilc.run_ilc(robot, robot, gains, algorithm, **kw)
+        np.testing.assert_allclose(one.u[0], both.u[b], rtol=0, atol=1e-12 * np.abs(both.u[b]).max())
+        np.testing.assert_array_equal(one.cut[0], both.cut[b])
+
+
 def test_tie_keeps_every_leaf_exactly():
     import jax.numpy as jnp
 
