@@ -231,38 +231,30 @@ def cholesky_solve(A: Sequence[Sequence], b: Sequence) -> list:
     return x
 
 
-def _tie_impl(tree):
-    """Compute the array leaves of ``tree`` in one multi-output fusion and materialise them.
+def _tie_impl(xs):
+    """Compute the arrays ``xs`` (all of one shape) in one multi-output fusion and
+    materialise them.
 
     XLA's CPU backend has no multi-output loop fusion: every value consumed by
     several fusions is either recomputed in each of them (its whole producer
     graph, e.g. a chain's kinematics once per output entry) or becomes a fusion of
     its own. A variadic ``reduce`` is the one op whose fusion has several outputs,
-    so the leaves go through an exact identity reduction: each is padded with a
+    so the arrays go through an exact identity reduction: each is padded with a
     row of -0.0 (False, 0) along a new axis and summed (or-ed) over it. Shared
-    subexpressions are then computed once per element, and the leaves are
+    subexpressions are then computed once per element, and the arrays are
     written to memory once. (``lax.optimization_barrier`` is removed on CPU before
     fusion; a ``lax.cond`` costs a control-flow call per use.)
     """
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    idx = [i for i, x in enumerate(leaves) if not is_const(x)]
-    if not idx:
-        return tree
-    shape = jnp.broadcast_shapes(*(jnp.shape(leaves[i]) for i in idx))
     ops, inits = [], []
-    for i in idx:
-        x = jnp.broadcast_to(leaves[i], shape)
+    for x in xs:
         zero = jnp.array(False if x.dtype == jnp.bool_ else (-0.0 if jnp.issubdtype(x.dtype, jnp.floating) else 0), x.dtype)
-        ops.append(jax.lax.pad(x[None], zero, [(0, 1, 0)] + [(0, 0, 0)] * len(shape)))
+        ops.append(jax.lax.pad(x[None], zero, [(0, 1, 0)] + [(0, 0, 0)] * x.ndim))
         inits.append(zero)
 
     def identity_sum(a, b):
         return tuple((x | y) if x.dtype == jnp.bool_ else x + y for x, y in zip(a, b))
 
-    outs = jax.lax.reduce(ops, inits, identity_sum, (0,))
-    for i, x in zip(idx, outs):
-        leaves[i] = x
-    return jax.tree_util.tree_unflatten(treedef, leaves)
+    return list(jax.lax.reduce(ops, inits, identity_sum, (0,)))
 
 
 @jax.custom_jvp
@@ -276,8 +268,8 @@ def _tie_jvp(primals, tangents):
 
 
 def tie(tree):
-    """:func:`_tie_impl` on the array leaves of ``tree`` (constants pass through);
-    differentiable (as the identity it is) and batchable."""
+    """:func:`_tie_impl` on the array leaves of ``tree``, broadcast to one shape
+    (constants pass through); differentiable (as the identity it is) and batchable."""
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     idx = [i for i, x in enumerate(leaves) if not is_const(x)]
     if not idx:

@@ -127,8 +127,9 @@ def _mass_matrix(robot: Robot, chain: _Chain) -> list:
 def _rnea(robot: Robot, chain: _Chain, qd, qdd, gravity: bool) -> list:
     """Recursive Newton-Euler: joint torques for (q, qd, qdd), friction excluded.
 
-    Form in a fixed frame (that of link 1, see :func:`_kinematics`): omega_i = omega_{i-1} + z_i qd_i, the joint axis moves with
-    link i-1, so d z_i / dt = omega_{i-1} x z_i. Gravity enters as a base
+    Form in a fixed frame (that of link 1, see :func:`_kinematics`):
+    omega_i = omega_{i-1} + z_i qd_i, the joint axis moves with link i-1, so
+    d z_i / dt = omega_{i-1} x z_i. Gravity enters as a base
     acceleration -g. ``qd`` or ``qdd`` may be None (zero).
     """
     links = chain.links

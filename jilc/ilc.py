@@ -233,6 +233,11 @@ def _make_trial(st: _Static):
 
     robot, estimate = st.robot.robot, st.estimate.robot
 
+    def stage_signals(t, substeps):
+        """signals() at t + m h / 2, m = 0 .. 2 substeps, in one small fusion."""
+        sig = [signals(t + m * (0.5 * h)) for m in range(2 * substeps + 1)]
+        return la.tie(sig) if st.tie else sig
+
     def acceleration(p, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None):
         """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q).
 
@@ -289,10 +294,7 @@ def _make_trial(st: _Static):
         q, qd = rk4_step(p, u_j, sig[:3], q, qd, k1)
 
         def substep(s, state):
-            t_s = t + s.astype(st.dtype) * h
-            sig_s = [signals(t_s + m * (0.5 * h)) for m in range(3)]
-            if st.tie:
-                sig_s = la.tie(sig_s)
+            sig_s = stage_signals(t + s.astype(st.dtype) * h, 1)
             q_s, qd_s = rk4_step(p, u_j, sig_s, list(state[0]), list(state[1]), None)
             return tuple(q_s), tuple(qd_s)
 
@@ -369,9 +371,7 @@ def _make_trial(st: _Static):
             j, u_j = xs
             u_j = list(u_j)
             t = j.astype(st.dtype) * st.dt_eff
-            sig = [signals(t + m * (0.5 * h)) for m in range(2 * min(st.substeps, UNROLL_SUBSTEPS) + 1)]
-            if st.tie:  # the time-only signals of every stage, in one small fusion
-                sig = la.tie(sig)
+            sig = stage_signals(t, min(st.substeps, UNROLL_SUBSTEPS))  # time-only, every stage
             q, qd = c["q"], c["qd"]
             alive = c["alive"] & (j <= st.N)  # samples past N only pad the last chunk
             # ||e|| of the sampled state is materialised with the first stage (a square
@@ -883,8 +883,6 @@ def run_ilc(
         u = tuple(place.zeros((st.samples, B), st.dtype) for _ in range(n))
     else:
         u = tuple(place.put(x, fill=0.0) for x in pad_samples(st, [s["u"][:, :, i] for i in range(n)]))
-    host = lambda x: np.asarray(place.take(x)[: N + 1], np.float64)  # device (samples, B) -> host (N+1, B)
-
     def runs_first(xs) -> np.ndarray:
         """n device arrays (samples, B) -> one host array (B, N+1, n), a joint at a time."""
         out = np.empty((B, N + 1, n))
@@ -908,7 +906,7 @@ def run_ilc(
         s["max_abs_error"][idx, k] = np.asarray(stats.max_abs_error).T[idx]
         s["error_norm_max"][idx, k] = np.asarray(stats.error_norm_max)[idx]
         if every:
-            q_k = np.stack([host(x) for x in q_k], axis=-1).transpose(1, 0, 2)
+            q_k = runs_first(q_k)
             s["q_last"][idx] = q_k[idx]
             s["traj"][idx, k] = q_k[idx][:, traj_idx]
         goal = place.take(goal)
@@ -921,7 +919,7 @@ def run_ilc(
             progress(k, dict(finished=int(B - active.sum()), total=B,
                              worst_error=float(np.nanmax(s["error_norm_max"][:, k])) if idx.size else 0.0))
         if checkpoint is not None:
-            s["u"] = np.stack([host(x) for x in u], axis=-1)
+            s["u"] = np.stack([np.asarray(place.take(x)[: N + 1], np.float64) for x in u], axis=-1)
             checkpoint(s)
     stop_time, cut, stop_joint = s["stop_time"], s["cut"], s["stop_joint"]
     max_abs, norm_max, iterations = s["max_abs_error"], s["error_norm_max"], s["iterations"]
