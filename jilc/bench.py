@@ -49,14 +49,15 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     import jax.numpy as jnp
 
     import jilc
-    from jilc import ilc
-    from jilc.parallel import Placement, choose_devices
+    from jilc.engine.batch import prepare
+    from jilc.engine.loop import _iteration
+    from jilc.engine.parallel import Placement, choose_devices
 
     robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
     gains, algos = _batch(B)
     # eps (and so the CO box) so wide that no trial is cut: every run computes all
     # N + 1 samples, and the trial's early termination cannot inflate the count.
-    batch = ilc.prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps, eps=1e3, dtype=dtype)
+    batch = prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps, eps=1e3, dtype=dtype)
     st = batch.st
     N = st.N
     place = Placement(B, choose_devices(B, devices))
@@ -67,7 +68,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
         return tuple(place.zeros((st.samples, B), dtype) for _ in range(st.n))
 
     t0 = time.perf_counter()
-    lowered = ilc._iteration.lower(st, p, fresh_u(), active, False)
+    lowered = _iteration.lower(st, p, fresh_u(), active, False)
     compiled = lowered.compile()
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -157,7 +158,7 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, nargs="*", default=[1, 64, 1024, 4096])
     parser.add_argument("--dt", type=float, default=1e-3)
     parser.add_argument("--substeps", type=int, default=1)
-    from jilc.ilc import DTYPES
+    from jilc.engine.batch import DTYPES
 
     parser.add_argument("--dtype", nargs="*", default=["float64"], choices=DTYPES,
                         help="precisions of the JAX throughput rows (the NumPy reference is float64)")
@@ -174,12 +175,16 @@ def main(argv=None) -> int:
                              "the largest batch is also run on 1 device when more are available)")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
+    import jax
+
+    import jilc
+
+    jilc.use_host_devices()  # the bench's own process: one device per core, float64
+    jax.config.update("jax_enable_x64", True)
 
     fd_s = bench_forward_dynamics(1024)
     print(f"forward_dynamics over 1024 states: {fd_s * 1e6:.1f} us per call", file=sys.stderr)
     results = []
-    import jax
-
     for B in args.batch:
         counts = args.devices or [None]
         if args.devices is None and B == max(args.batch) and len(jax.devices()) > 1 and B >= 64:

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .app import aggregate_sweep, format_table
+from .app.job import aggregate_sweep, format_table
 from .results import find_runs, load
 
 

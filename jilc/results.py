@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .reference import desired
+from .model.reference import desired
 
 __all__ = [
     "atomic_write_bytes",

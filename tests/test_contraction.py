@@ -3,7 +3,7 @@
 import numpy as np
 
 import jilc
-from jilc.contraction import contraction_factor, contraction_norm
+from jilc.model.contraction import contraction_factor, contraction_norm
 
 PAPER_RHO = 0.9282
 RHO_TOL = 5e-4

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 import jilc
-from jilc import _linalg as la
-from jilc import ilc
+from jilc.model import _linalg as la
+from jilc.engine.batch import pad_samples, prepare
+from jilc.engine.loop import _iteration, compile_count
+from jilc.engine.memory import check_memory
 from jilc import numpy_ref as nr
 
 DT = 1e-2  # coarse grid: N = 628 samples, fast enough for CI
@@ -88,8 +90,8 @@ def _trial_from(algorithm, u):
     import jax.numpy as jnp
 
     res_p, st = _params_and_static([algorithm])
-    u_t = ilc.pad_samples(st, [u[:, i:i + 1] for i in range(3)])
-    u_next, stats, goal, q = ilc._iteration(st, res_p, u_t, jnp.ones((1,), bool), False, record=True)
+    u_t = pad_samples(st, [u[:, i:i + 1] for i in range(3)])
+    u_next, stats, goal, q = _iteration(st, res_p, u_t, jnp.ones((1,), bool), False, record=True)
     return dict(
         j_star=np.asarray(stats.j_star), stop_joint=np.asarray(stats.stop_joint),
         u_next=np.stack([np.asarray(x)[: st.N + 1, 0] for x in u_next], axis=-1),
@@ -98,7 +100,7 @@ def _trial_from(algorithm, u):
 
 def _params_and_static(algorithms, gains=SET1, eps=0.3):
     """The engine's internal batch, built the way run_ilc builds it."""
-    batch = ilc.prepare(ROBOT, ESTIMATE, gains, list(algorithms), dt=DT, eps=eps)
+    batch = prepare(ROBOT, ESTIMATE, gains, list(algorithms), dt=DT, eps=eps)
     return batch.p, batch.st
 
 
@@ -142,9 +144,9 @@ def test_substeps_cost_no_memory():
     device memory of one (XLA's own accounting of the compiled iteration)."""
     sizes = {}
     for substeps in (1, 100):
-        batch = ilc.prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=DT, substeps=substeps)
+        batch = prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=DT, substeps=substeps)
         u = tuple(jnp.zeros((batch.st.samples, 2)) for _ in range(3))
-        m = ilc._iteration.lower(batch.st, batch.p, u, jnp.ones(2, bool), False).compile().memory_analysis()
+        m = _iteration.lower(batch.st, batch.p, u, jnp.ones(2, bool), False).compile().memory_analysis()
         sizes[substeps] = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
     assert sizes[100] <= 1.05 * sizes[1], sizes
 
@@ -179,10 +181,10 @@ def test_batch_equals_loop_of_single_runs():
 
 def test_no_recompilation_across_iterations_or_gain_changes():
     _single(["bea", "co"], max_iterations=3)  # warm: compiles the step and the record pass
-    before = ilc.trace_count()
+    before = compile_count()
     g = jilc.paper_gains("set2")
     _single(["bea", "co"], gains=g, max_iterations=4, eps=0.25, mu=0.004, disturbance_scale=0.5)
-    assert ilc.trace_count() == before
+    assert compile_count() == before
 
 
 # --- divergence -----------------------------------------------------------------------
@@ -259,7 +261,7 @@ def test_default_box_follows_the_runs_reference():
         amp = jnp.array([1.0, 0.5, 0.25])
         return amp * jnp.sin(t), amp * jnp.cos(t), -amp * jnp.sin(t)
 
-    batch = ilc.prepare(jilc.paper_robot(), jilc.paper_estimate(), SET1, ["co", "co"], dt=0.01,
+    batch = prepare(jilc.paper_robot(), jilc.paper_estimate(), SET1, ["co", "co"], dt=0.01,
                         eps=np.array([0.3, 0.2]), reference=slow)
     np.testing.assert_allclose(batch.q_max, [[1.3, 0.8, 0.55], [1.2, 0.7, 0.45]], atol=1e-9)
     np.testing.assert_allclose(batch.q_min, -batch.q_max)
@@ -310,13 +312,13 @@ def test_resume_without_saved_trajectories():
 
 
 def test_measuring_iteration_leaves_u_and_matches_the_learning_one():
-    batch = ilc.prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=DT)
+    batch = prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=DT)
     st, B = batch.st, 2
     u0 = np.random.default_rng(0).normal(size=(st.samples, B))
     args = lambda: tuple(jnp.asarray(u0 * (i + 1)) for i in range(3))
     active = jnp.ones(B, bool)
-    u_learn, s_learn, _, q_learn = ilc._iteration(st, batch.p, args(), active, False, record=True)
-    u_meas, s_meas, _, q_meas = ilc._iteration(st, batch.p, args(), active, False, record=True, learn=False)
+    u_learn, s_learn, _, q_learn = _iteration(st, batch.p, args(), active, False, record=True)
+    u_meas, s_meas, _, q_meas = _iteration(st, batch.p, args(), active, False, record=True, learn=False)
     for i in range(3):
         np.testing.assert_array_equal(np.asarray(u_meas[i]), u0 * (i + 1))
         np.testing.assert_array_equal(np.asarray(q_meas[i]), np.asarray(q_learn[i]))
@@ -327,8 +329,8 @@ def test_measuring_iteration_leaves_u_and_matches_the_learning_one():
 
 def test_memory_estimate_refuses_a_batch_that_cannot_fit():
     with pytest.raises(ValueError, match=r"batch: .* GiB of memory, .* GiB are available"):
-        ilc.check_memory(B=10**6, N=628318, n=3, K=100)
-    ilc.check_memory(B=6, N=6283, n=3, K=100)  # the paper table fits
+        check_memory(B=10**6, N=628318, n=3, K=100)
+    check_memory(B=6, N=6283, n=3, K=100)  # the paper table fits
 
 
 # --- sharding over devices ------------------------------------------------------------
@@ -339,7 +341,7 @@ def test_sharded_batch_equals_unsharded():
     same results as one device. `import jilc` splits the host into one device per core."""
     import jax
 
-    assert len(jax.devices()) >= 2, "import jilc should have split the host CPU into devices"
+    assert len(jax.devices()) >= 2, "conftest should have split the host CPU into devices"
     sets = [jilc.paper_gains(s) for s in ("set1", "set2", "set3")]
     gains = jilc.stack_gains([sets[0], sets[1], sets[2], sets[0], sets[1]])
     algos = ["bea", "co", "bea", "ilc", "co"]
@@ -362,8 +364,8 @@ def test_sharded_batch_equals_unsharded():
 def _iteration_outputs(st, p, u):
     import jax.numpy as jnp
 
-    u_t = ilc.pad_samples(st, [np.repeat(u[:, i:i + 1], len(p.eps), axis=1) for i in range(3)])
-    u_next, stats, goal, q = ilc._iteration(st, p, u_t, jnp.ones(p.eps.shape, bool), False, record=True)
+    u_t = pad_samples(st, [np.repeat(u[:, i:i + 1], len(p.eps), axis=1) for i in range(3)])
+    u_next, stats, goal, q = _iteration(st, p, u_t, jnp.ones(p.eps.shape, bool), False, record=True)
     cut = st.N + 1
     return dict(u_next=np.stack([np.asarray(x)[:cut] for x in u_next]),
                 q=np.stack([np.asarray(x)[:cut] for x in q]),
@@ -451,9 +453,9 @@ def test_float32_program_has_no_float64():
 
     import jax.numpy as jnp
 
-    batch = ilc.prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=0.1, dtype="float32")
+    batch = prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=0.1, dtype="float32")
     u = tuple(jnp.zeros((batch.st.samples, 2), jnp.float32) for _ in range(3))
-    text = ilc._iteration.lower(batch.st, batch.p, u, jnp.ones(2, bool), False).as_text()
+    text = _iteration.lower(batch.st, batch.p, u, jnp.ones(2, bool), False).as_text()
     assert "f32" in text and not re.search(r"\bf64\b|xf64|f64\[", text)
 
 
@@ -475,7 +477,7 @@ def test_bad_dtype_is_refused():
 
 def test_placement_zeros_are_padded_and_sharded_in_place():
     import jax
-    from jilc.parallel import Placement
+    from jilc.engine.parallel import Placement
 
     devices = len(jax.devices())
     place = Placement(5, devices)

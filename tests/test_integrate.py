@@ -7,8 +7,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jilc
-from jilc.integrate import rk4_integrate, rk4_step
-from jilc.reference import desired, disturbance
+from jilc.engine.integrate import rk4_integrate, rk4_step
+from jilc.model.reference import desired, disturbance
 
 ORDER_TOL = 0.2
 DOP853_RTOL = 1e-12

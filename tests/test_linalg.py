@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jilc
-from jilc import _linalg as la
+from jilc.model import _linalg as la
 
 
 @pytest.mark.parametrize("bound", [4.0, 1e2, 1e4, 1e6, 1e8])

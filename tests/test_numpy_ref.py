@@ -11,7 +11,7 @@ import pytest
 
 import jilc
 from jilc import numpy_ref as nr
-from jilc.robot import Robot
+from jilc.model.robot import Robot
 
 pin = pytest.importorskip("pinocchio")
 

@@ -120,7 +120,7 @@ def rodrigues(e: Vec, c, s) -> Mat:
     For a constant coordinate axis e = +-e_k the entry (k, k) is exactly 1 (the
     formula would compute c + (1 - c)), so the result is an elementary rotation
     that leaves constants along e_k constant: gravity along the first joint's axis
-    then folds away in the frame of link 1 (see ``dynamics._kinematics``).
+    then folds away in the frame of link 1 (see ``dynamics.chain_kinematics``).
     """
     k = sub(1.0, c)
     ex, ey, ez = e

@@ -62,13 +62,13 @@ _I3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 class _Chain(NamedTuple):
-    """The chain's kinematics in the frame of link 1 (see :func:`_kinematics`)."""
+    """The chain's kinematics in the frame of link 1 (see :func:`chain_kinematics`)."""
 
     links: list  # _Link per joint
     gravity: la.Vec  # the gravity vector in that frame
 
 
-def _kinematics(robot: Robot, q: list, trig=None) -> _Chain:
+def chain_kinematics(robot: Robot, q: list, trig=None) -> _Chain:
     """Forward kinematics by Rodrigues' formula (SPEC section 1), in the frame of link 1.
 
     A(q) and the joint torques are invariant under a rotation of the frame they are
@@ -104,7 +104,7 @@ def _inertia_fixed(robot: Robot, i: int, R: la.Mat, v: la.Vec) -> la.Vec:
     return la.matvec(R, la.matvec(I, la.matTvec(R, v)))
 
 
-def _mass_matrix(robot: Robot, chain: _Chain) -> list:
+def mass_matrix_entries(robot: Robot, chain: _Chain) -> list:
     """A(q) = sum_i m_i Jv_i^T Jv_i + Jw_i^T (R_i I_i R_i^T) Jw_i (nested entries)."""
     links = chain.links
     n = len(links)
@@ -124,10 +124,10 @@ def _mass_matrix(robot: Robot, chain: _Chain) -> list:
     return A
 
 
-def _rnea(robot: Robot, chain: _Chain, qd, qdd, gravity: bool) -> list:
+def rnea_entries(robot: Robot, chain: _Chain, qd, qdd, gravity: bool) -> list:
     """Recursive Newton-Euler: joint torques for (q, qd, qdd), friction excluded.
 
-    Form in a fixed frame (that of link 1, see :func:`_kinematics`):
+    Form in a fixed frame (that of link 1, see :func:`chain_kinematics`):
     omega_i = omega_{i-1} + z_i qd_i, the joint axis moves with link i-1, so
     d z_i / dt = omega_{i-1} x z_i. Gravity enters as a base
     acceleration -g. ``qd`` or ``qdd`` may be None (zero).
@@ -168,7 +168,7 @@ def _rnea(robot: Robot, chain: _Chain, qd, qdd, gravity: bool) -> list:
     return tau
 
 
-def _friction(robot: Robot, qd: list) -> list:
+def friction_entries(robot: Robot, qd: list) -> list:
     return [
         la.add(
             la.mul(_param(robot.viscous, i), qd[i]),
@@ -203,8 +203,8 @@ def mass_matrix(robot: Robot, q) -> jax.Array:
       (..., n, n) symmetric positive-definite matrix [kg m^2].
     """
     n = robot.n
-    chain = _kinematics(robot, _as_list(q, n))
-    out = la.stack_matrix(la.symmetric(la.tie(la.lower(_mass_matrix(robot, chain)))))
+    chain = chain_kinematics(robot, _as_list(q, n))
+    out = la.stack_matrix(la.symmetric(la.tie(la.lower(mass_matrix_entries(robot, chain)))))
     return jnp.broadcast_to(out, _batch_shape(q) + out.shape[-2:])
 
 
@@ -219,9 +219,9 @@ def inverse_dynamics(robot: Robot, q, qd, qdd) -> jax.Array:
     """
     n = robot.n
     qd_l = _as_list(qd, n)
-    chain = _kinematics(robot, _as_list(q, n))
-    tau = _rnea(robot, chain, qd_l, _as_list(qdd, n), gravity=True)
-    tau = [la.add(t, f) for t, f in zip(tau, _friction(robot, qd_l))]
+    chain = chain_kinematics(robot, _as_list(q, n))
+    tau = rnea_entries(robot, chain, qd_l, _as_list(qdd, n), gravity=True)
+    tau = [la.add(t, f) for t, f in zip(tau, friction_entries(robot, qd_l))]
     return _vector(la.tie(tau), _batch_shape(q, qd, qdd))
 
 
@@ -236,27 +236,27 @@ def bias_forces(robot: Robot, q, qd) -> jax.Array:
     """
     n = robot.n
     qd_l = _as_list(qd, n)
-    chain = _kinematics(robot, _as_list(q, n))
-    tau = _rnea(robot, chain, qd_l, None, gravity=True)
-    tau = [la.add(t, f) for t, f in zip(tau, _friction(robot, qd_l))]
+    chain = chain_kinematics(robot, _as_list(q, n))
+    tau = rnea_entries(robot, chain, qd_l, None, gravity=True)
+    tau = [la.add(t, f) for t, f in zip(tau, friction_entries(robot, qd_l))]
     return _vector(la.tie(tau), _batch_shape(q, qd))
 
 
 def gravity_forces(robot: Robot, q) -> jax.Array:
     """Generalised gravity forces g(q) = n(q, 0) without friction, (..., n)."""
     n = robot.n
-    chain = _kinematics(robot, _as_list(q, n))
-    return _vector(la.tie(_rnea(robot, chain, None, None, gravity=True)), _batch_shape(q))
+    chain = chain_kinematics(robot, _as_list(q, n))
+    return _vector(la.tie(rnea_entries(robot, chain, None, None, gravity=True)), _batch_shape(q))
 
 
 def _forward_dynamics(robot: Robot, q: list, qd: list, tau: list) -> list:
     """qdd = A(q)^-1 (tau - n(q, qd)) on nested entries (the hot-path form)."""
-    chain = _kinematics(robot, q)
-    bias = _rnea(robot, chain, qd, None, gravity=True)
-    fric = _friction(robot, qd)
+    chain = chain_kinematics(robot, q)
+    bias = rnea_entries(robot, chain, qd, None, gravity=True)
+    fric = friction_entries(robot, qd)
     rhs = [la.sub(la.sub(t, b), f) for t, b, f in zip(tau, bias, fric)]
     # one multi-output fusion up to the solve, one for the solution (see la.tie)
-    A_low, rhs = la.tie((la.lower(_mass_matrix(robot, chain)), rhs))
+    A_low, rhs = la.tie((la.lower(mass_matrix_entries(robot, chain)), rhs))
     return la.tie(la.spd_solve(la.symmetric(A_low), rhs))
 
 

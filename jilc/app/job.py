@@ -18,13 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import ilc as _ilc
-from .results import PAPER_ITERATIONS, atomic_write_bytes, atomic_write_text, find_runs, load, save_run
-from .robot import Robot, paper_estimate, paper_robot
+from .. import engine as _ilc
+from ..engine.memory import check_memory
+from ..results import PAPER_ITERATIONS, atomic_write_bytes, atomic_write_text, find_runs, load, save_run
+from ..model.reference import desired as paper_desired
+from ..model.robot import Robot, paper_estimate, paper_robot
 
 log = logging.getLogger("jilc")
 
-ROOT = Path(__file__).resolve().parent.parent  # the checkout: conf/ and sweeps/ live here
+ROOT = Path(__file__).resolve().parents[2]  # the checkout: conf/ and sweeps/ live here
 CONFIG_DIR = ROOT / "conf"
 GAIN_FIELDS = ("Kp", "Kv", "Lp", "Lv")
 
@@ -180,7 +182,7 @@ def build_experiment(cfg: dict) -> Experiment:
         q_max = _vector(cfg, "ilc.bounds.q_max", n)
         if np.any(q_min >= q_max):
             raise ConfigError(f"ilc.bounds: need q_min < q_max for every joint, got q_min={q_min.tolist()}, q_max={q_max.tolist()}")
-        q0 = np.asarray(_ilc.paper_desired(0.0)[0])
+        q0 = np.asarray(paper_desired(0.0)[0])
         if np.any(q0 <= q_min) or np.any(q0 >= q_max):
             raise ConfigError(f"ilc.bounds: q_d(0)={q0.tolist()} is not inside the box [{q_min.tolist()}, {q_max.tolist()}]")
         bounds = (q_min, q_max)
@@ -191,7 +193,7 @@ def build_experiment(cfg: dict) -> Experiment:
         for axis in ("x", "y"):
             runs *= _number(grid, f"{axis}.num", low=1, integer=True)
         try:  # before any per-run array is built
-            _ilc.check_memory(runs, int(round(T / dt)), n, max_iterations)
+            check_memory(runs, int(round(T / dt)), n, max_iterations)
         except ValueError as err:
             raise ConfigError(f"grid: {err}") from None
         gains, labels, algos, axes = _grid_runs(cfg, grid, algorithms, n, fb, lr)
@@ -326,8 +328,8 @@ def run_job(cfg: dict, outdir) -> dict:
     atomically to ``checkpoint.npz``. With ``resume=true`` a job whose results are
     complete is skipped, and an interrupted one continues from its checkpoint.
     """
-    from .contraction import contraction_factor
-    from .ilc import run_ilc
+    from ..model.contraction import contraction_factor
+    from ..engine import run_ilc
 
     outdir = Path(outdir)
     exp = build_experiment(cfg)
@@ -364,7 +366,7 @@ def run_job(cfg: dict, outdir) -> dict:
     if exp.grid is not None:
         write_grid_csv(outdir, summary, data.arrays)
     if out.get("figures", True):
-        from .plots import plot_all
+        from ..plots import plot_all
 
         plot_all(dict(data.arrays), outdir)
     if ckpt.is_file():

@@ -67,6 +67,12 @@ def contraction_factor(
     """
     if not hi > lo:
         raise ValueError(f"contraction_factor: need lo < hi, got lo={lo}, hi={hi}")
+    with jax.enable_x64(True):  # float64 for the duration of the call, nothing global
+        return _search(robot, estimate, lo, hi, grid, max_points, refine, steps, learning_rate, seed)
+
+
+def _search(robot, estimate, lo, hi, grid, max_points, refine, steps, learning_rate, seed) -> float:
+    """Grid (or random) search, then Adam ascent from the best points."""
     n = robot.n
     points = jnp.asarray(_candidates(n, lo, hi, grid, max_points, seed))
     norm = jax.jit(lambda q: contraction_norm(robot, estimate, q))

@@ -1,25 +1,60 @@
 """Placing a batch on devices: the batch axis (always last) sharded over a 1-D mesh.
 
-On CPU, JAX sees one device unless XLA is told to split the host
-(``--xla_force_host_platform_device_count``, which ``import jilc`` sets to the
-number of cores unless XLA_FLAGS already names it or JILC_HOST_DEVICES says
-otherwise). Every run of a batch is independent, so sharding the batch axis needs
-no communication; a batch whose size is not a multiple of the device count is
-padded with copies of its last run, kept inactive, and the padding is dropped.
+On CPU, JAX sees one device unless it is told to split the host:
+:func:`use_host_devices` does that (the CLI, the bench and the notebook call it;
+``import jilc`` does not). Every run of a batch is independent, so sharding the
+batch axis needs no communication; a batch whose size is not a multiple of the
+device count is padded with copies of its last run, kept inactive, and the padding
+is dropped.
 """
 
 from __future__ import annotations
 
 import math
+import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-__all__ = ["SHARD_BATCH", "choose_devices", "Placement"]
+__all__ = ["SHARD_BATCH", "HOST_DEVICES_ENV", "use_host_devices", "choose_devices", "Placement"]
 
 SHARD_BATCH = 16  # smaller batches run on one device (measured: 2 devices are 1.2x faster at 8 runs, 1.4x at 32)
+
+
+HOST_DEVICES_ENV = "JILC_HOST_DEVICES"
+
+
+def use_host_devices(n: int | None = None) -> int:
+    """Split the host CPU into ``n`` JAX devices, so that large batches use every core.
+
+    ``n`` defaults to ``$JILC_HOST_DEVICES``, else the number of cores this process
+    may run on. It must be called before JAX starts its CPU backend (before the
+    first JAX operation); it sets JAX's ``jax_num_cpu_devices`` option and touches
+    no environment variable. ``XLA_FLAGS`` naming
+    ``--xla_force_host_platform_device_count`` wins over it. Returns the number of
+    devices JAX then has.
+    """
+    if n is None:
+        env = os.environ.get(HOST_DEVICES_ENV)
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        try:
+            n = int(env) if env else cores
+        except ValueError:
+            raise ValueError(f"{HOST_DEVICES_ENV}: must be an integer >= 1, got {env!r}") from None
+    if isinstance(n, bool) or not (isinstance(n, (int, np.integer)) and n >= 1):
+        raise ValueError(f"host devices: must be an integer >= 1, got {n!r}")
+    if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+        try:
+            jax.config.update("jax_num_cpu_devices", int(n))
+        except RuntimeError:  # the backend has started: fine if it has n devices already
+            have = len(jax.devices("cpu"))
+            if have != n:
+                raise RuntimeError(
+                    f"host devices: JAX's CPU backend already started with {have} device(s); "
+                    f"call jilc.use_host_devices({n}) before the first JAX operation") from None
+    return len(jax.devices())
 
 
 def choose_devices(batch: int, devices: int | None = None) -> int:

@@ -1,0 +1,288 @@
+"""A validated batch: the checks of every run_ilc argument, and the arrays the trial reads.
+
+:func:`prepare` is the one place where the arguments of :func:`jilc.run_ilc` are
+checked. Every error is a one-line ``ValueError`` whose message starts with the
+argument's name (``eps: must be ...``); the app maps those names to config keys.
+What fixes shapes and code is a Python value in :class:`Static` (hashed into the
+jit cache key); what may differ per run is an array leaf of :class:`Params`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..model.reference import desired as paper_desired
+from ..model.reference import disturbance as paper_disturbance
+from ..model.robot import Robot, validate_robot
+from .gains import GAIN_FIELDS, Gains, gain_matrices
+
+__all__ = ["ALGORITHMS", "DTYPES", "ILC", "BEA", "CO", "CHUNK", "SMALL_BATCH", "SMALL_CHUNK",
+           "Params", "Static", "Batch", "prepare", "default_bounds", "pad_samples", "check_positive_int"]
+
+ALGORITHMS = ("ilc", "bea", "co")  # index = the code carried per run
+ILC, BEA, CO = 0, 1, 2
+DTYPES = ("float64", "float32")
+# Samples per chunk of a trial's scan: a trial ends at the first chunk boundary at
+# which no run of the batch is alive, so a cut trial costs at most this many extra
+# samples (and the sample axis on device is N + 1 rounded up to whole chunks).
+CHUNK = 256
+# Batches of at most SMALL_BATCH runs use chunks of SMALL_CHUNK samples. XLA's CPU
+# runtime runs a loop body's kernels one after the other in the calling thread,
+# without its dependency-graph executor, only when every buffer the body touches
+# is at most 512 bytes; the scan's per-chunk slices of u are such buffers. Measured
+# on one run: 2.1 us per sample with chunks of 256, 1.4 us with 16 (64: 2.4 us).
+SMALL_BATCH, SMALL_CHUNK = 4, 16
+
+
+def check_positive_int(value, name: str) -> int:
+    """``value`` as an int >= 1, else a one-line ValueError naming ``name``."""
+    if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) and value >= 1):
+        raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def default_bounds(eps=0.3, T: float = 2.0 * math.pi, num: int = 100_001,
+                   reference: Callable = paper_desired):
+    """The default CO box (docs/model.md#2-assumptions-where-the-paper-is-silent): Q_max_i = max_t |q_d,i(t)| + eps, Q_min = -Q_max. Returns (Q_min, Q_max).
+
+    ``eps`` may be a scalar (boxes of shape (n,)) or an array (B,) (boxes (B, n));
+    the maximum is taken over ``num`` points of [0, T] of ``reference``.
+    """
+    t = np.linspace(0.0, T, num)
+    peak = np.max(np.abs(np.asarray(reference(t)[0], dtype=np.float64)), axis=0)
+    q_max = peak + np.asarray(eps, dtype=np.float64)[..., None]
+    return -q_max, q_max
+
+
+class Params(NamedTuple):
+    """Per-run parameters, batch axis last. Entries are arrays of shape (B,)."""
+
+    Kp: tuple  # n x n nested
+    Kv: tuple
+    Lp: tuple
+    Lv: tuple
+    algorithm: jnp.ndarray  # (B,) int32 index into ALGORITHMS
+    eps: jnp.ndarray  # (B,) BEA radius
+    mu: jnp.ndarray  # (B,) accuracy goal
+    q_min: tuple  # n x (B,)
+    q_max: tuple  # n x (B,)
+    disturbance_scale: jnp.ndarray  # (B,)
+    guard: jnp.ndarray  # (B,) divergence guard on |q|, |q'|
+
+
+class _Frozen:
+    """A robot as a hashable compile-time constant (its parameters fold into the code)."""
+
+    def __init__(self, robot: Robot):
+        self.robot = Robot(*[np.asarray(x, dtype=np.float64) for x in robot])
+        self._key = tuple((x.shape, x.tobytes()) for x in self.robot)
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Frozen) and self._key == other._key
+
+
+@dataclasses.dataclass(frozen=True)
+class Static:
+    """What fixes shapes and code: Python values, hashed into the jit cache key."""
+
+    n: int
+    N: int
+    dt_eff: float
+    substeps: int
+    shared_kinematics: bool
+    diagonal_gains: bool  # every gain matrix of every run is diagonal
+    tie: bool  # multi-output fusion of each stage (la.tie); False only to measure its effect
+    dtype: str  # "float64" (default) or "float32": the on-device state, signals and u
+    chunk: int  # samples per chunk of the trial's scan (a trial stops at the first chunk with no run alive)
+    robot: _Frozen
+    estimate: _Frozen
+    reference: Callable
+    disturbance: Callable
+
+    @property
+    def samples(self) -> int:
+        """Length of the on-device sample axis: N + 1 rounded up to whole chunks."""
+        return -(-(self.N + 1) // self.chunk) * self.chunk
+
+
+def pad_samples(st: Static, arrays) -> tuple:
+    """Each (N+1, ...) host array of ``arrays`` as the device layout: zero samples
+    appended up to (st.samples, ...), in the batch's dtype."""
+    return tuple(jnp.asarray(np.pad(np.asarray(a), [(0, st.samples - np.shape(a)[0])] + [(0, 0)] * (np.ndim(a) - 1)),
+                             st.dtype) for a in arrays)
+
+
+
+
+def _per_run(value, B: int, name: str, shape=()) -> np.ndarray:
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape == shape:
+        return np.broadcast_to(a, (B,) + shape).copy()
+    if a.shape == (B,) + shape:
+        return a
+    raise ValueError(f"{name}: expected shape {shape} or {(B,) + shape}, got {a.shape}")
+
+
+def _batch_size(*sizes) -> int:
+    sizes = {s for s in sizes if s != 1}
+    if len(sizes) > 1:
+        raise ValueError(f"batch sizes do not match: {sorted(sizes)} (batched arguments need one length B)")
+    return sizes.pop() if sizes else 1
+
+
+def _leading(value, unbatched_ndim: int) -> int:
+    a = np.asarray(value)
+    return a.shape[0] if a.ndim > unbatched_ndim else 1
+
+
+def _same_kinematics(robot: Robot, estimate: Robot) -> bool:
+    return all(
+        np.array_equal(np.asarray(getattr(robot, f)), np.asarray(getattr(estimate, f)))
+        for f in ("axes", "links", "coms")
+    )
+
+
+def _nested(m: np.ndarray, dtype="float64") -> tuple:
+    """(B, n, n) -> n x n nested tuple of (B,) arrays."""
+    return tuple(tuple(jnp.asarray(m[:, i, j], dtype) for j in range(m.shape[2])) for i in range(m.shape[1]))
+
+
+@dataclasses.dataclass(frozen=True)
+class Batch:
+    """A validated batch, ready for the jitted iteration: static part and array leaves."""
+
+    st: Static
+    p: _Params
+    algorithms: tuple
+    gains: Gains  # (B, n, n) each
+    eps: np.ndarray
+    mu: np.ndarray
+    q_min: np.ndarray
+    q_max: np.ndarray
+    disturbance_scale: np.ndarray
+
+
+def prepare(
+    robot: Robot,
+    estimate: Robot,
+    gains: Gains,
+    algorithm,
+    *,
+    dt: float = 1e-3,
+    substeps: int = 1,
+    eps=0.3,
+    mu=0.005,
+    bounds=None,
+    disturbance_scale=1.0,
+    T: float = 2.0 * math.pi,
+    divergence_guard=1e4,
+    reference: Callable = paper_desired,
+    disturbance: Callable = paper_disturbance,
+    dtype: str = "float64",
+) -> Batch:
+    """Validate the arguments of :func:`run_ilc` and build the batch (see there)."""
+    n, algos = _check_model(robot, estimate, algorithm, dtype)
+    substeps = check_positive_int(substeps, "substeps")
+    if not (np.isfinite(T) and T > 0):
+        raise ValueError(f"T: must be finite and > 0, got {T!r}")
+    if not (np.isfinite(dt) and 0 < dt <= T):
+        raise ValueError(f"dt: must be in (0, T={T:g}], got {dt!r}")
+
+    mats = gain_matrices(gains, n)
+    B = _batch_size(
+        *(m.shape[0] for m in mats), len(algos),
+        _leading(eps, 0), _leading(mu, 0), _leading(disturbance_scale, 0),
+        *([] if bounds is None else [_leading(bounds[0], 1), _leading(bounds[1], 1)]),
+    )
+    mats = [np.broadcast_to(m, (B, n, n)).copy() for m in mats]
+    algos = algos * B if len(algos) == 1 else algos
+    eps_b, mu_b, scale_b, guard_b = _per_run_values(B, eps, mu, disturbance_scale, divergence_guard)
+    for field, m in zip(GAIN_FIELDS, mats):
+        bad = ~np.isfinite(m) | (m < 0)
+        if bad.any():
+            raise ValueError(f"gains.{field}: entries must be finite and >= 0, got {m[bad][0]!r}")
+    if bounds is None:  # one evaluation of the reference for the whole batch
+        q_min, q_max = default_bounds(eps_b, T, reference=reference)
+    else:
+        q_min, q_max = _check_bounds(bounds, B, n, algos, reference)
+
+    N = int(round(T / dt))
+    st = Static(
+        n=n, N=N, dt_eff=T / N, substeps=substeps,
+        shared_kinematics=_same_kinematics(robot, estimate),
+        diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
+        tie=True, dtype=dtype, chunk=min(SMALL_CHUNK if B <= SMALL_BATCH else CHUNK, N + 1),
+        robot=_Frozen(robot), estimate=_Frozen(estimate),
+        reference=reference, disturbance=disturbance,
+    )
+    f = lambda x: jnp.asarray(x, dtype)
+    p = Params(
+        Kp=_nested(mats[0], dtype), Kv=_nested(mats[1], dtype), Lp=_nested(mats[2], dtype),
+        Lv=_nested(mats[3], dtype),
+        algorithm=jnp.asarray([ALGORITHMS.index(a) for a in algos], jnp.int32),
+        eps=f(eps_b), mu=f(mu_b),
+        q_min=tuple(f(q_min[:, i]) for i in range(n)),
+        q_max=tuple(f(q_max[:, i]) for i in range(n)),
+        disturbance_scale=f(scale_b), guard=f(guard_b),
+    )
+    return Batch(st=st, p=p, algorithms=tuple(algos), gains=Gains(*mats), eps=eps_b, mu=mu_b,
+                 q_min=q_min, q_max=q_max, disturbance_scale=scale_b)
+
+
+def _check_model(robot: Robot, estimate: Robot, algorithm, dtype: str):
+    """The robot, the estimate, the algorithm names and the dtype; returns (n, algorithms)."""
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype: must be one of {list(DTYPES)}, got {dtype!r}")
+    validate_robot(robot, "robot")
+    validate_robot(estimate, "estimate")
+    n = robot.n
+    if estimate.n != n:
+        raise ValueError(f"estimate: has {estimate.n} joints, robot has {n}")
+    algos = [algorithm] if isinstance(algorithm, str) else list(algorithm)
+    if not algos:
+        raise ValueError(f"algorithm: name at least one of {list(ALGORITHMS)}")
+    for a in algos:
+        if a not in ALGORITHMS:
+            raise ValueError(f"algorithm: unknown name {a!r}; expected one of {list(ALGORITHMS)}")
+    return n, algos
+
+
+def _per_run_values(B: int, eps, mu, disturbance_scale, divergence_guard) -> tuple:
+    """eps, mu, the disturbance scale and the guard as (B,) arrays, each checked."""
+    eps_b = _per_run(eps, B, "eps")
+    mu_b = _per_run(mu, B, "mu")
+    scale_b = _per_run(disturbance_scale, B, "disturbance_scale")
+    guard_b = _per_run(divergence_guard, B, "divergence_guard")
+    for name, values in (("eps", eps_b), ("mu", mu_b), ("divergence_guard", guard_b)):
+        bad = ~(np.isfinite(values) & (values > 0))
+        if bad.any():
+            raise ValueError(f"{name}: must be finite and > 0, got {values[bad][0]!r}")
+    bad = ~(np.isfinite(scale_b) & (scale_b >= 0))
+    if bad.any():
+        raise ValueError(f"disturbance_scale: must be finite and >= 0, got {scale_b[bad][0]!r}")
+    return eps_b, mu_b, scale_b, guard_b
+
+
+def _check_bounds(bounds, B: int, n: int, algos, reference) -> tuple:
+    """A given CO box as (B, n) arrays: Q_min < Q_max, q_d(0) inside for every CO run."""
+    q_min = _per_run(bounds[0], B, "bounds.q_min", (n,))
+    q_max = _per_run(bounds[1], B, "bounds.q_max", (n,))
+    if not (np.all(np.isfinite(q_min)) and np.all(np.isfinite(q_max))):
+        raise ValueError(f"bounds: must be finite, got q_min={q_min[0].tolist()}, q_max={q_max[0].tolist()}")
+    if np.any(q_min >= q_max):
+        raise ValueError(f"bounds: need q_min < q_max, got q_min={q_min.tolist()}, q_max={q_max.tolist()}")
+    q0 = np.asarray(reference(np.float64(0.0))[0])
+    outside = np.any((q0 <= q_min) | (q0 >= q_max), axis=-1) & (np.asarray(algos) == "co")
+    if outside.any():
+        b = int(np.flatnonzero(outside)[0])
+        raise ValueError(f"bounds: q_d(0)={q0.tolist()} is outside the CO box of run {b}: "
+                         f"[{q_min[b].tolist()}, {q_max[b].tolist()}]")
+    return q_min, q_max

@@ -1,0 +1,278 @@
+"""The ILC iteration loop: one jitted trial-and-update per iteration, and ``run_ilc``.
+
+A Python loop around :func:`_iteration` runs trial k for the whole batch and returns
+u_{k+1} with per-trial statistics; finished runs are masked (their u and statistics
+stay frozen), and nothing recompiles between iterations or when gains, eps, bounds
+or the disturbance scale change. The host side of the loop is a :class:`LoopState`,
+which saves itself to a dict of arrays (a checkpoint) and restores from one.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..model.reference import desired as paper_desired
+from ..model.reference import disturbance as paper_disturbance
+from ..model.robot import Robot
+from .batch import Params, Static, check_positive_int, pad_samples, prepare
+from .gains import Gains
+from .memory import check_memory
+from .parallel import Placement, choose_devices
+from .result import IlcResult
+from .trial import make_trial
+
+__all__ = ["LoopState", "run_ilc", "compile_count"]
+
+
+@functools.partial(jax.jit, static_argnames=("st", "record", "learn"), donate_argnames=("u",))
+def _iteration(st: Static, p: Params, u, active, last, record=False, learn=True):
+    """Trial k and update for the whole batch; runs that finish keep their u_k.
+
+    ``learn=False`` only measures the trial (the returned u is u_k).
+    Returns (u_{k+1}, TrialStats, goal (B,), recorded positions or None).
+    """
+    u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn)
+    goal = active & (stats.j_star == st.N + 1) & ~stats.diverged  # docs/model.md#6-goal-and-iteration-count
+    for i in range(st.n):
+        goal = goal & (stats.max_abs_error[i] < p.mu)
+    keep = goal | stats.diverged | ~active | last  # the feed-forward of the last trial
+    u_out = tuple(jnp.where(keep, u[i], u_next[i]) for i in range(st.n))
+    return u_out, stats, goal, q_traj
+
+
+def compile_count() -> int:
+    """How many programs of the batched iteration JAX has compiled in this process."""
+    return _iteration._cache_size()
+
+
+class LoopState(NamedTuple):
+    """The host side of the iteration loop (B runs, K trials at most, n joints, N+1 samples).
+
+    The arrays are filled in place as iterations finish; ``next_k`` and ``u`` are
+    replaced. ``to_dict`` / ``from_dict`` are the checkpoint format.
+    """
+
+    next_k: int  # the next iteration to run
+    u: np.ndarray | None  # (N+1, B, n) u_k of the next trial (host copy, for checkpoints); None = u_0 = 0
+    active: np.ndarray  # (B,) bool: the run still iterates
+    stop_time: np.ndarray  # (B, K) T_k [s]
+    cut: np.ndarray  # (B, K) bool
+    stop_joint: np.ndarray  # (B, K) int, -1 if not cut
+    max_abs_error: np.ndarray  # (B, K, n)
+    error_norm_max: np.ndarray  # (B, K)
+    iterations: np.ndarray  # (B,) int, k of the last trial
+    converged: np.ndarray  # (B,) bool
+    diverged: np.ndarray  # (B,) bool
+    q_last: np.ndarray | None = None  # (B, N+1, n) with saved trajectories
+    traj: np.ndarray | None = None  # (B, K, M, n) with saved trajectories
+
+    @staticmethod
+    def shapes(B: int, N: int, n: int, K: int, M: int = 0) -> dict:
+        """The shape of every array field (``q_last`` and ``traj`` only when M > 0)."""
+        shapes = dict(u=(N + 1, B, n), active=(B,), stop_time=(B, K), cut=(B, K), stop_joint=(B, K),
+                      max_abs_error=(B, K, n), error_norm_max=(B, K), iterations=(B,),
+                      converged=(B,), diverged=(B,))
+        if M:
+            shapes.update(q_last=(B, N + 1, n), traj=(B, K, M, n))
+        return shapes
+
+    @classmethod
+    def initial(cls, B: int, N: int, n: int, K: int, M: int = 0) -> "LoopState":
+        """Before trial 0: u_0 = 0 (3.4), every run active, histories NaN-padded."""
+        return cls(
+            next_k=0, u=None, active=np.ones((B,), bool),
+            stop_time=np.full((B, K), np.nan), cut=np.zeros((B, K), bool),
+            stop_joint=np.full((B, K), -1, np.int64), max_abs_error=np.full((B, K, n), np.nan),
+            error_norm_max=np.full((B, K), np.nan), iterations=np.full((B,), -1, np.int64),
+            converged=np.zeros((B,), bool), diverged=np.zeros((B,), bool),
+            q_last=np.zeros((B, N + 1, n)) if M else None,
+            traj=np.full((B, K, M, n), np.nan) if M else None,
+        )
+
+    def to_dict(self) -> dict:
+        """The state as a dict of NumPy arrays (absent fields left out)."""
+        return {k: np.asarray(v) for k, v in self._asdict().items() if v is not None}
+
+    @classmethod
+    def from_dict(cls, state: dict, B: int, N: int, n: int, K: int, M: int = 0) -> "LoopState":
+        """A copy of a saved state, checked to fit this run."""
+        fields = {"next_k": int(np.asarray(state["next_k"]))}
+        for key, shape in cls.shapes(B, N, n, K, M).items():
+            if key not in state or np.shape(state[key]) != shape:
+                got = np.shape(state[key]) if key in state else "missing"
+                raise ValueError(f"resume_from.{key}: shape {got} does not fit this run "
+                                 f"(expected {shape}); the checkpoint is of another config")
+            fields[key] = np.array(state[key])
+        return cls(**fields)
+
+    def record(self, k: int, stats, goal, st: Static, T: float, traj_idx=None, q_k=None) -> "LoopState":
+        """Enter trial k's statistics (host arrays) for the runs that were active.
+
+        ``q_k`` (B, N+1, n) are the trial's recorded positions when trajectories are
+        saved. Returns the state for iteration k + 1.
+        """
+        idx = np.flatnonzero(self.active)
+        j_star, div, cut = stats.j_star, np.asarray(stats.diverged), stats.j_star <= st.N
+        self.stop_time[idx, k] = np.where(cut[idx], j_star[idx] * st.dt_eff, T)  # T_k
+        self.cut[idx, k] = cut[idx] & ~div[idx]
+        self.stop_joint[idx, k] = np.asarray(stats.stop_joint)[idx]
+        self.max_abs_error[idx, k] = np.asarray(stats.max_abs_error).T[idx]
+        self.error_norm_max[idx, k] = np.asarray(stats.error_norm_max)[idx]
+        if q_k is not None:
+            self.q_last[idx] = q_k[idx]
+            self.traj[idx, k] = q_k[idx][:, traj_idx]
+        self.iterations[idx] = k
+        self.converged[:] |= goal
+        self.diverged[:] |= div & self.active
+        return self._replace(next_k=k + 1, active=self.active & ~goal & ~div)
+
+
+def run_ilc(
+    robot: Robot,
+    estimate: Robot,
+    gains: Gains,
+    algorithm: str | Sequence[str],
+    *,
+    dt: float = 1e-3,
+    substeps: int = 1,
+    max_iterations: int = 100,
+    eps=0.3,
+    mu=0.005,
+    bounds=None,
+    disturbance_scale=1.0,
+    T: float = 2.0 * math.pi,
+    divergence_guard=1e4,
+    save_trajectories: int = 0,
+    progress: Callable | None = None,
+    checkpoint: Callable | None = None,
+    resume_from: dict | None = None,
+    devices: int | None = None,
+    reference: Callable = paper_desired,
+    disturbance: Callable = paper_disturbance,
+    dtype: str = "float64",
+) -> IlcResult:
+    """Run a batch of ILC runs (BEA, CO or unconstrained) until each meets the goal.
+
+    The semantics are those of docs/model.md (sections 4-6). JAX's 64-bit mode is
+    switched on for the duration of the call (``jax.enable_x64``), whatever the
+    process's setting; nothing global is changed.
+
+    Args:
+      robot: the true robot (A, n).
+      estimate: the estimated robot (Ahat: the feedback (3.1) and L of (3.2)).
+      gains: :class:`Gains`; any field may carry a leading batch axis.
+      algorithm: "bea", "co" or "ilc", or a sequence of them (one per run).
+      dt: sample step; N = round(T / dt), the effective step is T / N.
+      substeps: RK4 steps per sample interval.
+      max_iterations: the most trials per run.
+      eps: BEA radius, scalar or (B,).
+      mu: accuracy goal on max_j |e_i(t_j)|, scalar or (B,).
+      bounds: CO box (Q_min, Q_max), each (n,) or (B, n); default max_t |q_d,i| + eps
+        for each run's eps (docs/model.md#2-assumptions-where-the-paper-is-silent).
+      disturbance_scale: factor >= 0 on eta of (3.7), scalar or (B,).
+      T: trial duration [s].
+      divergence_guard: a run whose |q_i| or |q'_i| exceeds this (or turns
+        non-finite) is stopped and reported diverged.
+      save_trajectories: if > 0, keep every trial's sampled positions every this
+        many samples (``IlcResult.traj``, for figures of the learning); 0 keeps the
+        last trial's only.
+      progress: optional ``callback(k, info)`` after every iteration, with ``info`` a
+        dict of plain values (``finished``, ``total``, ``worst_error``).
+      checkpoint: optional ``callback(state)`` after every iteration, with ``state``
+        a dict of NumPy arrays (:meth:`LoopState.to_dict`); saving it lets an
+        interrupted run resume.
+      resume_from: such a state; the run continues at iteration ``next_k`` and
+        ends with exactly the results of an uninterrupted run.
+      devices: how many devices the batch axis is sharded over; default all of
+        them for batches of at least ``jilc.engine.parallel.SHARD_BATCH`` runs.
+      reference, disturbance: functions of time returning (q_d, q'_d, q''_d) and eta,
+        each of shape (..., n).
+      dtype: "float64" (default) or "float32", the precision of the simulation and
+        of u on device (results come back as float64 arrays).
+
+    Returns:
+      :class:`IlcResult`.
+    """
+    with jax.enable_x64(True):
+        return _run(robot, estimate, gains, algorithm, dt=dt, substeps=substeps,
+                    max_iterations=max_iterations, eps=eps, mu=mu, bounds=bounds,
+                    disturbance_scale=disturbance_scale, T=T, divergence_guard=divergence_guard,
+                    save_trajectories=save_trajectories, progress=progress, checkpoint=checkpoint,
+                    resume_from=resume_from, devices=devices, reference=reference,
+                    disturbance=disturbance, dtype=dtype)
+
+
+def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories, progress,
+         checkpoint, resume_from, devices, **batch_args) -> IlcResult:
+    start = time.perf_counter()
+    K = check_positive_int(max_iterations, "max_iterations")
+    batch = prepare(robot, estimate, gains, algorithm, **batch_args)
+    st, algos = batch.st, list(batch.algorithms)
+    n, N, B, T = st.n, st.N, len(algos), batch_args["T"]
+    place = Placement(B, choose_devices(B, devices))
+    p = place.put_tree(batch.p)
+    every = int(save_trajectories)
+    if every < 0:
+        raise ValueError(f"save_trajectories: must be >= 0, got {save_trajectories!r}")
+    traj_idx = np.arange(0, N + 1, every) if every else None
+    M = 0 if traj_idx is None else len(traj_idx)
+    check_memory(B, N, n, K, M)
+
+    s = LoopState.initial(B, N, n, K, M) if resume_from is None else LoopState.from_dict(
+        resume_from, B, N, n, K, M)
+    if s.u is None:
+        u = tuple(place.zeros((st.samples, B), st.dtype) for _ in range(n))
+    else:
+        u = tuple(place.put(x, fill=0.0) for x in pad_samples(st, [s.u[:, :, i] for i in range(n)]))
+
+    def runs_first(xs) -> np.ndarray:
+        """n device arrays (samples, B) -> one host array (B, N+1, n), a joint at a time."""
+        out = np.empty((B, N + 1, n))
+        for i, x in enumerate(xs):
+            out[:, :, i] = place.take(x)[: N + 1].T
+        return out
+
+    for k in range(s.next_k, K):
+        if not s.active.any():
+            break
+        u, stats, goal, q_k = _iteration(st, p, u, place.put(s.active, fill=False), k == K - 1,
+                                         record=bool(every))
+        stats = jax.tree_util.tree_map(place.take, stats)
+        s = s.record(k, stats, place.take(goal), st, T, traj_idx, runs_first(q_k) if every else None)
+        if progress is not None:
+            progress(k, dict(finished=int(B - s.active.sum()), total=B,
+                             worst_error=float(np.nanmax(s.error_norm_max[:, k]))))
+        if checkpoint is not None:
+            s = s._replace(u=np.stack([np.asarray(place.take(x)[: N + 1], np.float64) for x in u], axis=-1))
+            checkpoint(s.to_dict())
+    K_run = int(s.iterations.max()) + 1
+
+    u_final, q_last = runs_first(u), s.q_last
+    if not every:
+        # The trajectory of each run's last trial: rerun it once with its final u,
+        # measuring only (u is donated to it; its host copy is above).
+        everyone = place.put(np.ones((B,), bool), fill=False)
+        _, _, _, q_traj = _iteration(st, p, u, everyone, True, record=True, learn=False)
+        del u
+        q_last = runs_first(q_traj)
+        del q_traj
+
+    return IlcResult(
+        algorithm=tuple(algos), iterations=s.iterations, trials=s.iterations + 1,
+        converged=s.converged, diverged=s.diverged,
+        stop_time=s.stop_time[:, :K_run], cut=s.cut[:, :K_run], stop_joint=s.stop_joint[:, :K_run],
+        max_abs_error=s.max_abs_error[:, :K_run], error_norm_max=s.error_norm_max[:, :K_run],
+        u=u_final, q=q_last, t=np.arange(N + 1) * st.dt_eff,
+        traj=None if s.traj is None else s.traj[:, :K_run],
+        traj_t=None if traj_idx is None else traj_idx * st.dt_eff,
+        gains=batch.gains, eps=batch.eps, mu=batch.mu, q_min=batch.q_min, q_max=batch.q_max,
+        disturbance_scale=batch.disturbance_scale, dt=st.dt_eff, substeps=st.substeps,
+        wall_time=time.perf_counter() - start,
+    )

@@ -1,0 +1,71 @@
+"""The result of a batch of ILC runs: :class:`IlcResult`, plain NumPy arrays."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .gains import Gains
+
+__all__ = ["IlcResult"]
+
+
+@dataclasses.dataclass(frozen=True)
+class IlcResult:
+    """Results of a batch of ILC runs as NumPy arrays (B runs, K trials at most, n joints).
+
+    Per-iteration arrays have K = the largest number of trials any run made; entries
+    past a run's own ``trials`` are padding: NaN for floats, -1 for integers, False
+    for flags. ``iterations[b]`` is the index k of run b's last trial: the trial that
+    met the goal when ``converged[b]``.
+    """
+
+    algorithm: tuple  # (B,) str
+    iterations: np.ndarray  # (B,) int
+    trials: np.ndarray  # (B,) int, = iterations + 1
+    converged: np.ndarray  # (B,) bool
+    diverged: np.ndarray  # (B,) bool
+    stop_time: np.ndarray  # (B, K) T_k [s]
+    cut: np.ndarray  # (B, K) bool, trial stopped by the constraint
+    stop_joint: np.ndarray  # (B, K) int, joint that cut the trial (0-based), -1 if none
+    max_abs_error: np.ndarray  # (B, K, n) max_j |e_i(t_j)| over the measured samples
+    error_norm_max: np.ndarray  # (B, K) max_j ||e(t_j)||_2 over the measured samples
+    u: np.ndarray  # (B, N+1, n) feed-forward of each run's last trial
+    q: np.ndarray  # (B, N+1, n) sampled positions of the last trial (frozen after j*)
+    t: np.ndarray  # (N+1,) sample times
+    traj: np.ndarray | None  # (B, K, M, n) positions of every trial at traj_t, if saved
+    traj_t: np.ndarray | None  # (M,)
+    gains: Gains  # (B, n, n) each
+    eps: np.ndarray  # (B,)
+    mu: np.ndarray  # (B,)
+    q_min: np.ndarray  # (B, n)
+    q_max: np.ndarray  # (B, n)
+    disturbance_scale: np.ndarray  # (B,)
+    dt: float  # effective sample step T / N
+    substeps: int
+    wall_time: float  # seconds spent in run_ilc
+
+    @property
+    def batch(self) -> int:
+        return len(self.algorithm)
+
+    @property
+    def cut_trials(self) -> np.ndarray:
+        """(B,) number of cut trials of each run."""
+        return self.cut.sum(axis=1)
+
+    @property
+    def final_max_abs_error(self) -> np.ndarray:
+        """(B, n) max |e_i| of each run's last trial."""
+        return self.max_abs_error[np.arange(self.batch), self.iterations]
+
+    def table(self, labels=None) -> list:
+        """One dict per run with plain Python values (for printing or a DataFrame).
+
+        The columns are those of ``summary.csv`` (:func:`jilc.results.rows.table_rows`);
+        ``labels`` names each run's gain set (default: the run's index).
+        """
+        from ..results.rows import run_records, table_rows
+
+        return table_rows(run_records(self, labels))

@@ -1,0 +1,362 @@
+"""One ILC trial for a whole batch: masked chunked scans inside a while loop.
+
+A trial (docs/model.md#4-one-trial) runs over the N + 1 samples of the grid. The
+samples are scanned in chunks of ``Static.chunk`` (a ``lax.scan`` per chunk) inside
+a ``lax.while_loop`` that stops at the first chunk boundary where no run is alive,
+so cut trials end early. At sample j the scan body takes these named steps:
+
+1. :func:`stage` at the sampled state x_j: the control (3.1) and disturbance
+   (3.7), the true acceleration q''_j and Ahat(q_j). This is both the first RK4
+   stage and the q''_j of the learning update (3.2): learning costs no extra
+   dynamics evaluation and no trajectory is stored;
+2. :func:`check_constraint` on x_j: BEA hypercylinder, CO box, or none, and the
+   divergence guard, returning cut / diverged / the joint that caused the cut;
+3. :func:`update_statistics`: error maxima over the measured samples 0..j*;
+4. :func:`learning_update`: u_{k+1}(t_j) = u_k(t_j) + Ahat(q_j)[...] for j < j* (3.2);
+5. :func:`integrate`: ``substeps`` RK4 steps to t_{j+1} with u_k(t_j) held (ZOH);
+   a run that is not alive keeps its state (frozen after j*).
+
+Every per-run array has the batch axis B last (q is a tuple of n arrays (B,)), so
+each dynamics evaluation is elementwise arithmetic over the batch that XLA fuses
+into one loop. XLA's CPU backend has no multi-output loop fusion, so each RK4
+stage ends in ``la.tie`` (one fusion computing everything the stage emits once).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..model import _linalg as la
+from ..model import dynamics as dyn
+from .batch import BEA, CO, Params, Static
+from .integrate import rk4_stages
+
+__all__ = ["Status", "Carry", "TrialStats", "make_trial", "UNROLL_SUBSTEPS"]
+
+# Substeps per sample written out in the trial's code; more run in a fori_loop, so
+# that compile time does not grow with their number (written out: 4.8 s at 4
+# substeps, 11 s at 10).
+UNROLL_SUBSTEPS = 2
+
+
+class Status:
+    """A run's state within a trial: one int32 code per run (as diffrax's RESULTS)."""
+
+    ALIVE = 0  # integrating and learning
+    CUT = 1  # the constraint stopped the trial at j*
+    DIVERGED = 2  # non-finite, or beyond the divergence guard without a cut
+    FINISHED = 3  # not in this trial: its ILC run is over (frozen from sample 0)
+
+
+class Carry(NamedTuple):
+    """The scan carry of a trial (B runs, n joints)."""
+
+    q: tuple  # n x (B,) sampled position q_j [rad]
+    qd: tuple  # n x (B,) sampled velocity q'_j [rad/s]
+    max_abs: tuple  # n x (B,) max |e_i| over the measured samples so far
+    norm_max: jax.Array  # (B,) max ||e||_2 over the measured samples so far
+    q_rec: tuple  # n x (B,) last measured position (what a trajectory records)
+    status: jax.Array  # (B,) int32 Status code
+    j_star: jax.Array  # (B,) int32 first violating sample, N + 1 if none
+    stop_joint: jax.Array  # (B,) int32 joint that cut the trial (0-based), -1 if none
+
+    @property
+    def alive(self) -> jax.Array:
+        return self.status == Status.ALIVE
+
+    def pack(self) -> tuple:
+        """(floats, ints): one array per dtype. The sample's tie writes the carry in one
+        fusion and one concatenate per dtype puts it back (separate leaves cost one
+        copy kernel each per sample)."""
+        floats = [*self.q, *self.qd, *self.max_abs, self.norm_max, *self.q_rec]
+        return jnp.stack(floats), jnp.stack([self.status, self.j_star, self.stop_joint])
+
+    @classmethod
+    def unpack(cls, packed, n: int) -> "Carry":
+        F, I = packed
+        rows = [F[r] for r in range(F.shape[0])]
+        return cls(q=tuple(rows[:n]), qd=tuple(rows[n:2 * n]), max_abs=tuple(rows[2 * n:3 * n]),
+                   norm_max=rows[3 * n], q_rec=tuple(rows[3 * n + 1:4 * n + 1]),
+                   status=I[0], j_star=I[1], stop_joint=I[2])
+
+
+class TrialStats(NamedTuple):
+    """What a trial reports per run."""
+
+    j_star: jax.Array  # (B,) int32, N+1 if not cut
+    stop_joint: jax.Array  # (B,) int32, -1 if not cut
+    max_abs_error: jax.Array  # (n, B) max over measured samples of |e_i|
+    error_norm_max: jax.Array  # (B,) max over measured samples of ||e||_2
+    diverged: jax.Array  # (B,) bool
+
+
+class Stage(NamedTuple):
+    """One evaluation of the closed loop at a stage (see :func:`stage`)."""
+
+    qdd: list  # n x (B,) true acceleration
+    Ahat: list | None  # n x n x (B,) estimated inertia matrix (when asked for)
+    e: list  # n x (B,) q_d - q
+    ed: list  # n x (B,) q'_d - q'
+    qdd_d: list  # n x (B,) q''_d
+    eta: list  # n x (B,) the scaled disturbance
+    extra: object  # the caller's values materialised with the stage
+
+
+def _mat(M, x, diagonal: bool = False):
+    """M x for nested M; ``diagonal`` reads only M's diagonal (structurally diagonal gains)."""
+    if diagonal:
+        return [la.mul(M[i][i], x[i]) for i in range(len(x))]
+    return [la.total(la.mul(M[i][k], x[k]) for k in range(len(x))) for i in range(len(M))]
+
+
+def signals(st: Static, t) -> tuple:
+    """(q_d, q'_d, q''_d, eta) at time ``t``, each a list of n entries (3.3), (3.7)."""
+    q_d, qd_d, qdd_d = st.reference(t)
+    eta = st.disturbance(t)
+    return tuple([x[..., i] for i in range(st.n)] for x in (q_d, qd_d, qdd_d, eta))
+
+
+def stage_signals(st: Static, t, substeps: int) -> list:
+    """:func:`signals` at t + m h / 2, m = 0 .. 2 substeps, in one small fusion."""
+    h = st.dt_eff / st.substeps
+    sig = [signals(st, t + m * (0.5 * h)) for m in range(2 * substeps + 1)]
+    return la.tie(sig) if st.tie else sig
+
+
+def stage(st: Static, p: Params, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None) -> Stage:
+    """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q).
+
+    ``sig`` holds the reference and disturbance at the stage time; ``eta`` optionally
+    the scaled disturbance of that time, from an earlier stage.
+
+    The stage is one multi-output fusion (``la.tie``): kinematics, A(q), Ahat(q),
+    the RNEA bias forces, the control and Cramer's rule up to its division are
+    computed once, and only q'' in two parts (see ``la.adjugate_solve``), Ahat when
+    the learning update needs it, the scaled disturbance, and ``extra`` (values of
+    the caller's that would otherwise be kernels of their own) are materialised.
+    """
+    n, robot, estimate = st.n, st.robot.robot, st.estimate.robot
+    q_d, qd_d, qdd_d, eta_t = sig
+    if eta is None:
+        eta = [p.disturbance_scale * eta_t[i] for i in range(n)]
+    trig = [la.sincos(qi) for qi in q]
+    chain = dyn.chain_kinematics(robot, q, trig)
+    chain_hat = chain if st.shared_kinematics else dyn.chain_kinematics(estimate, q, trig)
+    A = dyn.mass_matrix_entries(robot, chain)
+    Ahat = dyn.mass_matrix_entries(estimate, chain_hat)
+    e = [q_d[i] - q[i] for i in range(n)]
+    ed = [qd_d[i] - qd[i] for i in range(n)]
+    Kp_e, Kv_ed = _mat(p.Kp, e, st.diagonal_gains), _mat(p.Kv, ed, st.diagonal_gains)
+    fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
+    bias = dyn.rnea_entries(robot, chain, qd, None, gravity=True)
+    fric = dyn.friction_entries(robot, qd)
+    rhs = [u_j[i] + fb[i] + eta[i] - bias[i] - fric[i] for i in range(n)]  # (2.1)
+    Ahat_low = la.lower(Ahat) if keep_Ahat else None
+    if not st.tie:
+        qdd = la.spd_solve(A, rhs)
+    elif n <= 3:  # the fusion ends at x = num * r (Cramer), its consumers multiply
+        num, r, Ahat_low, eta, extra = la.tie((*la.adjugate_solve(A, rhs), Ahat_low, eta, extra))
+        qdd = [la.mul(x, r) for x in num]
+    else:  # Cholesky: n square roots and divisions, each materialised by a tie
+        A_low, rhs, Ahat_low, eta, extra = la.tie((la.lower(A), rhs, Ahat_low, eta, extra))
+        qdd = la.tie(la.spd_solve(la.symmetric(A_low), rhs))
+    Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
+    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra)
+
+
+def rk4_substep(st: Static, p: Params, u_j, sig, q, qd, qdd=None):
+    """One RK4 step of h = dt / substeps of the closed loop (3.1) with u_k(t_j) held.
+
+    ``sig`` are the signals at the step's start, middle and end; ``qdd`` the first
+    stage's q'' when already known. Stage 3 is at the time of stage 2 and takes its
+    scaled disturbance (a value with two users would be a kernel of its own).
+    """
+    which = (0, 1, 1, 2)  # the signal of each stage time (RK4 nodes 0, 1/2, 1/2, 1)
+
+    def field(i, y, eta):
+        out = stage(st, p, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None)
+        return (y[1], out.qdd), out.eta
+
+    q, qd = rk4_stages(field, (list(q), list(qd)), st.dt_eff / st.substeps,
+                       k1=None if qdd is None else (list(qd), qdd))
+    return list(q), list(qd)
+
+
+def integrate(st: Static, p: Params, u_j, sig, q, qd, qdd, t):
+    """``substeps`` RK4 steps from t_j = ``t`` (ZOH of u_k(t_j)); ``qdd`` = q''_j.
+
+    ``sig[m]`` are the signals at t_j + m h / 2 for the substeps written out: all of
+    them up to UNROLL_SUBSTEPS substeps, else the first; the others run in a
+    ``fori_loop`` (compile time independent of their number) with their own signals.
+    """
+    if st.substeps <= UNROLL_SUBSTEPS:
+        for s in range(st.substeps):
+            q, qd = rk4_substep(st, p, u_j, sig[2 * s: 2 * s + 3], q, qd, qdd if s == 0 else None)
+        return q, qd
+    q, qd = rk4_substep(st, p, u_j, sig[:3], q, qd, qdd)
+    h = st.dt_eff / st.substeps
+
+    def substep(s, state):
+        sig_s = stage_signals(st, t + s.astype(st.dtype) * h, 1)
+        q_s, qd_s = rk4_substep(st, p, u_j, sig_s, state[0], state[1])
+        return tuple(q_s), tuple(qd_s)
+
+    q, qd = jax.lax.fori_loop(1, st.substeps, substep, (tuple(q), tuple(qd)))
+    return list(q), list(qd)
+
+
+def check_constraint(p: Params, c: Carry, x: Stage, norm_e, sample_alive):
+    """The stop rules on the sampled state x_j (docs/model.md#4-one-trial).
+
+    Returns (cut, diverged, joint), each (B,): a finite state that violates the
+    run's constraint is a cut, whatever its size; a non-finite one, or one beyond
+    the guard without a cut, is a divergence. The stop joint: BEA the joint of
+    largest |e_i|, CO the lowest-index joint outside its box.
+    """
+    n, q, qd = len(c.q), c.q, c.qd
+    abs_e = [jnp.abs(ei) for ei in x.e]
+    bea_cut = norm_e >= p.eps
+    outside = [(q[i] <= p.q_min[i]) | (q[i] >= p.q_max[i]) for i in range(n)]
+    co_cut = outside[0]
+    for i in range(1, n):
+        co_cut = co_cut | outside[i]
+    cut = jnp.where(p.algorithm == BEA, bea_cut, jnp.where(p.algorithm == CO, co_cut, False))
+    finite = jnp.isfinite(norm_e)
+    within = jnp.ones_like(sample_alive)
+    for i in range(n):
+        finite = finite & jnp.isfinite(qd[i]) & jnp.isfinite(x.qdd[i])
+        within = within & (jnp.abs(q[i]) <= p.guard) & (jnp.abs(qd[i]) <= p.guard)
+    cut = sample_alive & cut & finite
+    diverged = sample_alive & ~cut & ~(finite & within)
+    # argmax by a where-chain: no stacking in the hot path; first index on ties
+    bea_joint, largest = jnp.zeros_like(c.j_star), abs_e[0]
+    for i in range(1, n):
+        bigger = abs_e[i] > largest
+        bea_joint = jnp.where(bigger, i, bea_joint)
+        largest = jnp.where(bigger, abs_e[i], largest)
+    co_joint = jnp.zeros_like(bea_joint)
+    for i in reversed(range(n)):
+        co_joint = jnp.where(outside[i], i, co_joint)
+    return cut, diverged, jnp.where(p.algorithm == BEA, bea_joint, co_joint)
+
+
+def update_statistics(c: Carry, x: Stage, norm_e, measured) -> tuple:
+    """Error maxima over the measured samples 0..j* (the violating sample is measured
+    too, so a cut BEA trial reports ||e|| >= eps, as in the paper's Fig. 3).
+
+    Returns (max_abs, norm_max, q_rec).
+    """
+    n = len(c.q)
+    max_abs = tuple(jnp.where(measured, jnp.maximum(c.max_abs[i], jnp.abs(x.e[i])), c.max_abs[i])
+                    for i in range(n))
+    norm_max = jnp.where(measured, jnp.maximum(c.norm_max, norm_e), c.norm_max)
+    q_rec = tuple(jnp.where(measured, c.q[i], c.q_rec[i]) for i in range(n))
+    return max_abs, norm_max, q_rec
+
+
+def learning_update(st: Static, p: Params, u_j, x: Stage, learns) -> tuple:
+    """(3.2) with L = Ahat: u_{k+1}(t_j) = u_k(t_j) + Ahat(q_j)[q''_d - q''_j + Lv e' + Lp e]
+    where ``learns`` (j < j*), else u_k(t_j)."""
+    n = st.n
+    Lv_ed = _mat(p.Lv, x.ed, st.diagonal_gains)
+    Lp_e = _mat(p.Lp, x.e, st.diagonal_gains)
+    step = _mat(x.Ahat, [x.qdd_d[i] - x.qdd[i] + Lv_ed[i] + Lp_e[i] for i in range(n)])
+    return tuple(jnp.where(learns, u_j[i] + step[i], u_j[i]) for i in range(n))
+
+
+def make_trial(st: Static):
+    """The pure trial function for the static configuration ``st`` (see the module doc)."""
+    n = st.n
+
+    def initial_carry(active) -> Carry:
+        B = active.shape[0]
+        q_d0, qd_d0, _, _ = signals(st, jnp.asarray(0.0, st.dtype))
+        q0 = tuple(jnp.broadcast_to(q_d0[i], (B,)) for i in range(n))  # (3.4): x_k(0) = x_d(0)
+        return Carry(
+            q=q0, qd=tuple(jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)),
+            max_abs=tuple(jnp.zeros((B,), st.dtype) for _ in range(n)),
+            norm_max=jnp.zeros((B,), st.dtype), q_rec=q0,
+            status=jnp.where(active, Status.ALIVE, Status.FINISHED).astype(jnp.int32),
+            j_star=jnp.full((B,), st.N + 1, jnp.int32), stop_joint=jnp.full((B,), -1, jnp.int32),
+        )
+
+    def sample(p: Params, c: Carry, j, u_j, record: bool):
+        """Sample j of every run: steps 1-5 of the module doc; returns (carry, outputs)."""
+        t = j.astype(st.dtype) * st.dt_eff
+        sig = stage_signals(st, t, min(st.substeps, UNROLL_SUBSTEPS))  # time-only, every stage
+        alive = c.alive & (j <= st.N)  # samples past N only pad the last chunk
+        # ||e|| of the sampled state is materialised with the first stage (a square
+        # root with several users would be a kernel of its own).
+        norm_e = jnp.sqrt(sum((sig[0][0][i] - c.q[i]) ** 2 for i in range(n)))
+        x = stage(st, p, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=True, extra=norm_e)
+        norm_e = x.extra
+
+        cut, diverged, joint = check_constraint(p, c, x, norm_e, alive)
+        max_abs, norm_max, q_rec = update_statistics(c, x, norm_e, alive & ~diverged)
+        stopped = cut | diverged
+        learns = alive & ~stopped
+        u_next = learning_update(st, p, u_j, x, learns)
+        q_new, qd_new = integrate(st, p, u_j, sig, list(c.q), list(c.qd), x.qdd, t)
+
+        status = jnp.where(cut, Status.CUT, jnp.where(diverged, Status.DIVERGED, c.status))
+        c = Carry(
+            q=tuple(jnp.where(learns, q_new[i], c.q[i]) for i in range(n)),  # frozen after j*
+            qd=tuple(jnp.where(learns, qd_new[i], c.qd[i]) for i in range(n)),
+            max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status.astype(jnp.int32),
+            j_star=jnp.where(stopped, j, c.j_star), stop_joint=jnp.where(cut, joint, c.stop_joint),
+        )
+        out = (u_next, q_rec if record else None)
+        if st.tie:  # everything the sample emits, in one fusion
+            c, out = la.tie((c, out))
+        return c, out
+
+    def trial(p: Params, u, active, record: bool, learn: bool = True):
+        """One trial k for every run; returns (u_{k+1}, TrialStats, q trajectory or None).
+
+        With ``learn`` False the trial only measures (u_{k+1} is u_k, and no second
+        feed-forward is allocated on device).
+
+        Args:
+          u: tuple of n arrays (samples, B), the feed-forward u_k on the grid.
+          active: (B,) bool; inactive runs are FINISHED from sample 0.
+        """
+        C = st.chunk
+
+        def body(packed, xs):
+            j, u_j = xs
+            c, out = sample(p, Carry.unpack(packed, n), j, list(u_j), record)
+            return c.pack(), out
+
+        def more(state):
+            k, packed, _, _ = state
+            return (k < st.samples // C) & jnp.any(Carry.unpack(packed, n).alive)
+
+        def chunk(state):  # masked early termination: the next C samples of every run
+            k, packed, u_next, traj = state
+            start = k * C
+            js = start + jnp.arange(C, dtype=jnp.int32)
+            u_c = tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u)
+            packed, (u_c, q_c) = jax.lax.scan(body, packed, (js, u_c))
+            if learn:
+                u_next = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(u_next, u_c))
+            if record:
+                traj = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(traj, q_c))
+            return k + 1, packed, u_next, traj
+
+        # Samples never reached keep u_k (no learning at or after j*).
+        state = (jnp.asarray(0, jnp.int32), initial_carry(active).pack(),
+                 tuple(jnp.copy(x) for x in u) if learn else None,
+                 tuple(jnp.zeros_like(x) for x in u) if record else None)
+        k_end, packed, u_next, q_traj = jax.lax.while_loop(more, chunk, state)
+        c = Carry.unpack(packed, n)
+        if record:  # after the last chunk run, the recorded position stays frozen
+            rows = jnp.arange(st.samples)[:, None]
+            q_traj = tuple(jnp.where(rows >= k_end * C, c.q_rec[i], q_traj[i]) for i in range(n))
+        stats = TrialStats(j_star=c.j_star, stop_joint=c.stop_joint, max_abs_error=jnp.stack(c.max_abs),
+                           error_norm_max=c.norm_max, diverged=c.status == Status.DIVERGED)
+        return (u_next if learn else u), stats, q_traj
+
+    return trial
