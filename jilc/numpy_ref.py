@@ -1,4 +1,4 @@
-"""Plain-NumPy reference implementation of the engine (SPEC sections 1-3).
+"""Plain-NumPy reference implementation of the engine (docs/model.md, sections 1-6).
 
 This module is the independent check and the benchmark baseline of the JAX engine:
 it imports no JAX and shares no code with :mod:`jilc.dynamics`. It works on one
@@ -15,10 +15,10 @@ Contents
 * The desired trajectory (3.3), :func:`reference`, and the recurring disturbance
   (3.7), :func:`disturbance`.
 * One trial of BEA-ILC, CO-ILC or plain ILC in discrete time, :func:`trial`
-  (feedback law 3.1, learning law 3.2, SPEC section 3 taken literally), and a
+  (feedback law 3.1, learning law 3.2, docs/model.md#4-one-trial taken literally), and a
   whole learning run, :func:`run`.
 
-Choices where SPEC leaves room (documented again at the functions):
+Choices where docs/model.md leaves room (documented again at the functions):
 
 * After the stop sample j* the sampled state is frozen: ``q[j] = q[j*]`` (the
   violating state, which *was* reached) for j > j*; errors after j* are reported as
@@ -56,7 +56,7 @@ ALGORITHMS = ("bea", "co", "ilc")
 
 
 # ---------------------------------------------------------------------------------
-# Dynamics (SPEC section 1; paper eqs. 2.1-2.3)
+# Dynamics (docs/model.md#1-robot; paper eqs. 2.1-2.3)
 # ---------------------------------------------------------------------------------
 
 
@@ -79,7 +79,7 @@ def _mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 class _Kin(NamedTuple):
-    """Kinematics of one state, world coordinates (SPEC section 1)."""
+    """Kinematics of one state, world coordinates (docs/model.md#1-robot)."""
 
     R: np.ndarray  # (n, 3, 3) link orientations R_i
     z: np.ndarray  # (n, 3) world joint axes R_{i-1} e_i
@@ -228,7 +228,7 @@ def convergence_factor(robot, estimate, q_samples) -> float:
     """rho of condition (2.4): max over the given states of ||I - Ahat(q) A(q)^{-1}||_2.
 
     Args:
-      q_samples: (m, n) joint positions at which to evaluate (SPEC section 4 takes
+      q_samples: (m, n) joint positions at which to evaluate (docs/model.md#7-the-estimate-and-the-convergence-factor-rho takes
         the maximum over [-2 pi, 2 pi]^n; pass a grid or random samples of it).
     """
     true, est = _Model(robot), _Model(estimate)
@@ -274,7 +274,7 @@ _REFERENCE_AMPLITUDE = np.array([4.0, 2.0, 0.8])
 
 
 def reference_box(eps: float = 0.3):
-    """Default CO box (SPEC section 2): Q_max = max_t |q_d,i| + eps, Q_min = -Q_max."""
+    """Default CO box (docs/model.md#3-reference-disturbance-and-constraints): Q_max = max_t |q_d,i| + eps, Q_min = -Q_max."""
     q_max = _REFERENCE_AMPLITUDE + eps
     return q_max, -q_max
 
@@ -299,12 +299,12 @@ def disturbance(t):
 
 
 # ---------------------------------------------------------------------------------
-# One trial (SPEC section 3)
+# One trial (docs/model.md#4-one-trial)
 # ---------------------------------------------------------------------------------
 
 
 class TrialResult(NamedTuple):
-    """Outcome of one trial (SPEC section 3). N+1 samples t_j = j dt_eff."""
+    """Outcome of one trial (docs/model.md#4-one-trial). N+1 samples t_j = j dt_eff."""
 
     u_next: np.ndarray  # (N+1, n) u_{k+1} of learning law (3.2); = u_k for j >= j*
     j_star: int  # first violating sample, N+1 if none
@@ -351,7 +351,7 @@ def trial(
     mu: float = 0.005,
     divergence_guard: float = 1e6,
 ) -> TrialResult:
-    """One trial of BEA-ILC / CO-ILC / ILC, SPEC section 3 taken literally.
+    """One trial of BEA-ILC / CO-ILC / ILC, docs/model.md#4-one-trial taken literally.
 
     The true plant is ``robot`` (paper eq. 2.1 with the disturbance eta of (3.7),
     scaled by ``disturbance_scale``, added to the joint torque); Ahat is the mass
@@ -560,7 +560,7 @@ def run(
     divergence_guard: float = 1e6,
     keep_trials: bool = True,
 ) -> dict:
-    """A whole learning run: trials k = 0, 1, ... with u_0 = 0 (SPEC section 3).
+    """A whole learning run: trials k = 0, 1, ... with u_0 = 0 (docs/model.md#4-one-trial).
 
     Grid N = round(T / dt), dt_eff = T / N. Each trial is :func:`trial` (feedback
     law 3.1, learning law 3.2, reference 3.3, disturbance 3.7); u_{k+1} = the

@@ -69,7 +69,7 @@ class _Chain(NamedTuple):
 
 
 def chain_kinematics(robot: Robot, q: list, trig=None) -> _Chain:
-    """Forward kinematics by Rodrigues' formula (SPEC section 1), in the frame of link 1.
+    """Forward kinematics by Rodrigues' formula (docs/model.md#1-robot), in the frame of link 1.
 
     A(q) and the joint torques are invariant under a rotation of the frame they are
     computed in (they are built from dot and cross products of vectors that all

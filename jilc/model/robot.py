@@ -1,4 +1,4 @@
-"""The robot as data: a serial chain of revolute joints (SPEC section 1, paper Table 1).
+"""The robot as data: a serial chain of revolute joints (docs/model.md#1-robot, paper Table 1).
 
 A :class:`Robot` is an immutable pytree of arrays, so that it can be passed through
 ``jit``/``vmap`` like any other argument and swept over (e.g. estimate errors). The
@@ -51,7 +51,7 @@ PAPER_AXES = ((0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (-1.0, 0.0, 0.0))
 PAPER_LINKS = ((0.0, 0.0, 0.15), (0.0, 0.0, 0.5), (0.0, 0.35, 0.0))
 PAPER_MASSES = (0.15, 0.5, 0.35)
 
-# Assumptions where the paper is silent (SPEC section 1 and 4); see README.
+# Assumptions where the paper is silent (docs/model.md#2-assumptions-where-the-paper-is-silent).
 DEFAULT_RADIUS = 0.02  # [m] radius of every homogeneous cylindrical link
 # The estimated robot (whose inertia matrix is Ahat) has the same geometry and
 # each link's mass (and so its inertia) scaled by these factors. A common factor
@@ -115,7 +115,7 @@ def paper_robot(
     """The paper's 3-DOF arm (Table 1) with homogeneous cylindrical links.
 
     Args:
-      radius: link radius r > 0 [m] (SPEC: the paper gives none; r = 0 makes A(q)
+      radius: link radius r > 0 [m] (the paper gives none, docs/model.md#2-assumptions-where-the-paper-is-silent; r = 0 makes A(q)
         singular).
       masses: (3,) link masses [kg].
       gravity: (3,) gravity vector [m/s^2].
@@ -133,7 +133,7 @@ def paper_estimate(
     mass_scale: Sequence[float] = DEFAULT_ESTIMATE_MASS_SCALE,
     **kwargs,
 ) -> Robot:
-    """The estimated arm whose inertia matrix is Ahat(q) (SPEC section 4).
+    """The estimated arm whose inertia matrix is Ahat(q) (docs/model.md#7-the-estimate-and-the-convergence-factor-rho).
 
     Same geometry as :func:`paper_robot`; link i's mass, and with it its inertia,
     is the paper's mass times ``mass_scale[i]``.

@@ -1,0 +1,52 @@
+"""The compiled iteration's shape: kernels per sample in the optimized HLO (README,
+"Where the time goes"). A change that adds a kernel to the hot loop fails here."""
+
+import re
+
+import numpy as np
+import pytest
+
+import jilc
+from jilc.engine.batch import prepare
+from jilc.engine.loop import _iteration
+from jilc.engine.parallel import Placement, choose_devices
+
+# Ops of an HLO computation that are not kernels (no work of their own at run time).
+NOT_KERNELS = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
+
+
+def _computations(text: str) -> dict:
+    out, name = {}, None
+    for line in text.splitlines():
+        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if m:
+            name = m.group(1)
+            out[name] = []
+        elif line.startswith("}"):
+            name = None
+        elif name:
+            out[name].append(line)
+    return out
+
+
+def kernels_per_sample(B: int) -> int:
+    """Kernels of the innermost loop body (one sample) of the compiled batched iteration."""
+    names = ("set1", "set2", "set3")
+    gains = jilc.stack_gains([jilc.paper_gains(names[b % 3]) for b in range(B)])
+    algos = ["bea" if b % 2 == 0 else "co" for b in range(B)]
+    batch = prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=1e-2, eps=1e3)
+    place = Placement(B, choose_devices(B, None))
+    u = tuple(place.zeros((batch.st.samples, B), "float64") for _ in range(3))
+    active = place.put(np.ones((B,), bool), fill=False)
+    text = _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text()
+    comps = _computations(text)
+    bodies = re.findall(r"while\(.*?body=%([\w.\-]+)", text)
+    inner = [b for b in bodies if not any(" while(" in line for line in comps[b])]
+    assert len(inner) == 1, inner
+    ops = [re.match(r"\s*(?:ROOT )?%[\w.\-]+ = \S.*? ([\w\-]+)\(", line) for line in comps[inner[0]]]
+    return sum(1 for m in ops if m and m.group(1) not in NOT_KERNELS)
+
+
+@pytest.mark.parametrize("B,expected", [(1, 26), (64, 25)])
+def test_kernels_per_sample_as_the_readme_states(B, expected):
+    assert kernels_per_sample(B) == expected
