@@ -96,3 +96,54 @@ def test_gravity_does_no_work_when_horizontal_axis_is_vertical_chain():
     # joint 3 at q2 = q3 = 0: link 3 points along +y, lever 0.175 m, axis -x
     g0 = np.asarray(jilc.gravity_forces(robot, np.zeros(3)))
     np.testing.assert_allclose(g0[2], -0.35 * 9.81 * 0.175, rtol=1e-13)
+
+
+# The paper's arm (Table 1) and its estimate, written out by hand from the solid-
+# cylinder formulas of docs/model.md section 2 (r = 0.02 m, centre of mass at mid-link):
+# axial m r^2 / 2, transverse m (3 r^2 + l^2) / 12. Links 1 and 2 lie along z, link 3
+# along y. Pinocchio, the NumPy reference and the engine all receive these arrays
+# from jilc.cylinder_inertia, so only a hand-written copy checks the helper itself.
+#   link 1: m = 0.15, l = 0.15: axial 0.15 * 4e-4 / 2 = 3e-5,
+#           transverse 0.15 * (1.2e-3 + 0.0225) / 12 = 0.003555 / 12 = 2.9625e-4
+#   link 2: m = 0.5, l = 0.5: axial 1e-4, transverse 0.5 * 0.2512 / 12 = 0.1256 / 12
+#   link 3: m = 0.35, l = 0.35: axial 7e-5, transverse 0.35 * 0.1237 / 12 = 0.043295 / 12
+# The estimate scales every mass, so every inertia, by s = 1.9282:
+#   masses 0.28923, 0.9641, 0.67487; link 1: 5.7846e-5, 5.7122925e-4;
+#   link 2: 1.9282e-4, 0.24218192 / 12; link 3: 1.34974e-4, 0.083481419 / 12.
+PAPER_LINKS = [[0.0, 0.0, 0.15], [0.0, 0.0, 0.5], [0.0, 0.35, 0.0]]
+PAPER_COMS = [[0.0, 0.0, 0.075], [0.0, 0.0, 0.25], [0.0, 0.175, 0.0]]
+PAPER_MASSES = [0.15, 0.5, 0.35]
+PAPER_INERTIAS = [
+    np.diag([2.9625e-4, 2.9625e-4, 3e-5]),
+    np.diag([0.1256 / 12, 0.1256 / 12, 1e-4]),
+    np.diag([0.043295 / 12, 7e-5, 0.043295 / 12]),
+]
+ESTIMATE_MASSES = [0.28923, 0.9641, 0.67487]
+ESTIMATE_INERTIAS = [
+    np.diag([5.7122925e-4, 5.7122925e-4, 5.7846e-5]),
+    np.diag([0.24218192 / 12, 0.24218192 / 12, 1.9282e-4]),
+    np.diag([0.083481419 / 12, 1.34974e-4, 0.083481419 / 12]),
+]
+PARAMETER_RTOL = 1e-12  # decimal literals vs the helper's arithmetic: a few ulps
+
+
+@pytest.mark.parametrize("which", ["robot", "estimate"])
+def test_paper_arm_parameters_equal_the_hand_computed_cylinders(which):
+    if which == "robot":
+        arm, masses, inertias = jilc.paper_robot(), PAPER_MASSES, PAPER_INERTIAS
+    else:
+        arm, masses, inertias = jilc.paper_estimate(), ESTIMATE_MASSES, ESTIMATE_INERTIAS
+    np.testing.assert_array_equal(arm.axes, [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(arm.links, PAPER_LINKS)
+    np.testing.assert_allclose(arm.coms, PAPER_COMS, rtol=PARAMETER_RTOL, atol=0)
+    np.testing.assert_allclose(arm.masses, masses, rtol=PARAMETER_RTOL, atol=0)
+    assert arm.inertias.shape == (3, 3, 3)
+    for i in range(3):
+        got = np.asarray(arm.inertias[i])
+        np.testing.assert_allclose(np.diag(got), np.diag(inertias[i]), rtol=PARAMETER_RTOL, atol=0,
+                                   err_msg=f"link {i + 1}")
+        # off-diagonal entries exactly zero: the links lie along coordinate axes
+        np.testing.assert_array_equal(got - np.diag(np.diag(got)), 0.0, err_msg=f"link {i + 1}")
+    np.testing.assert_array_equal(arm.gravity, [0.0, 0.0, -9.81])
+    np.testing.assert_array_equal(arm.viscous, 0.0)
+    np.testing.assert_array_equal(arm.coulomb, 0.0)

@@ -12,6 +12,7 @@ from jilc.engine.batch import pad_samples, prepare
 from jilc.engine.loop import _iteration, compile_count
 from jilc.engine.memory import check_memory
 from jilc import numpy_ref as nr
+from tests.helpers import random_robot
 
 DT = 1e-2  # coarse grid: N = 628 samples, fast enough for CI
 N = int(round(2 * math.pi / DT))
@@ -139,6 +140,49 @@ def test_substeps_match_numpy_reference(substeps):
         res.max_abs_error[0]).max()
 
 
+# A run that meets the goal: the exact estimate (Ahat = A, rho = 0) with gain set 3 on
+# a coarse grid, eps = 1 and mu = 0.05. Measured: BEA meets the goal in trial 6 after
+# 3 cut trials, CO in trial 6 after 1, and no goal decision is near a tie (the max
+# errors of the last two trials are 0.117 / 0.047 (BEA) and 0.055 / 0.028 (CO)).
+CONVERGING = dict(dt=2e-2, eps=1.0, mu=0.05, max_iterations=12)
+EXACT = jilc.paper_estimate(mass_scale=(1.0, 1.0, 1.0))
+SET3 = jilc.paper_gains("set3")
+
+
+@pytest.fixture(scope="module")
+def converging_engine():
+    return jilc.run_ilc(ROBOT, EXACT, SET3, ["bea", "co"], **CONVERGING)
+
+
+@pytest.mark.parametrize("b,algorithm", [(0, "bea"), (1, "co")])
+def test_converging_run_matches_numpy_reference(converging_engine, b, algorithm):
+    """Convergence, the iteration count, the cut pattern and u and q of the goal trial
+    of a run that meets the goal, against the reference's own run."""
+    res = converging_engine
+    ref = nr.run(ROBOT, EXACT, *SET3, algorithm=algorithm, **CONVERGING)
+    assert ref["converged"] and not ref["diverged"]
+    assert ref["iterations"] < CONVERGING["max_iterations"] - 1  # met the goal, not ran out
+    assert res.converged[b] and not res.diverged[b]
+    assert res.iterations[b] == ref["iterations"]
+    K = ref["trials_run"]
+    assert res.trials[b] == K
+    assert ref["cut"].any() and not ref["cut"][-1]  # a cut trial is learned past
+    np.testing.assert_array_equal(res.cut[b, :K], ref["cut"])
+    np.testing.assert_array_equal(res.stop_joint[b, :K], ref["stop_joint"])
+    np.testing.assert_array_equal(np.round(res.stop_time[b, :K] / res.dt).astype(int),
+                                  np.minimum(ref["j_star"], ref["N"]))
+    np.testing.assert_allclose(res.max_abs_error[b, :K], ref["max_abs_error"], rtol=REF_RTOL)
+    # u of the goal trial (the paper's optimal feed-forward) and its positions
+    u_goal = ref["u_last"]
+    scale = np.abs(u_goal).max()
+    np.testing.assert_allclose(res.u[b], u_goal, rtol=0, atol=REF_RTOL * scale)
+    q_goal = ref["trials"][-1].q
+    np.testing.assert_allclose(res.q[b], q_goal, rtol=0, atol=REF_RTOL * np.abs(q_goal).max())
+    # the comparison tells the goal trial's u from the one before it
+    u_before = ref["trials"][-3].u_next if K >= 3 else np.zeros_like(u_goal)
+    assert np.abs(u_before - u_goal).max() > 1e3 * REF_RTOL * scale
+
+
 def test_substeps_cost_no_memory():
     """The feed-forward lives on the sample grid: 100 substeps per sample need the
     device memory of one (XLA's own accounting of the compiled iteration)."""
@@ -185,6 +229,10 @@ def test_no_recompilation_across_iterations_or_gain_changes():
     g = jilc.paper_gains("set2")
     _single(["bea", "co"], gains=g, max_iterations=4, eps=0.25, mu=0.004, disturbance_scale=0.5)
     assert compile_count() == before
+    # positive control: a new grid (N fixes shapes) is a new program, and the count sees
+    # it (dt = 1.5 DT, N = 419, is used by no other test, so it cannot be cached already)
+    _single(["bea", "co"], max_iterations=2, dt=1.5 * DT)
+    assert compile_count() > before
 
 
 # --- divergence -----------------------------------------------------------------------
@@ -255,7 +303,7 @@ def test_default_bounds_match_spec():
 
 
 def test_default_box_follows_the_runs_reference():
-    """SPEC: Q_max = max_t |q_d(t)| + eps of the reference the run tracks."""
+    """docs/model.md section 2: Q_max = max_t |q_d(t)| + eps of the reference the run tracks."""
     def slow(t):
         t = jnp.asarray(t)[..., None]
         amp = jnp.array([1.0, 0.5, 0.25])
@@ -407,12 +455,6 @@ def test_four_joint_chain_learns_and_batch_equals_single_runs():
     """n > 3 takes the Cholesky path (its ties materialise A, then q''). A random
     4-joint chain with an exact model tracking its own reference: unconstrained ILC
     lowers the error in every iteration, and the batch equals its single runs."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from test_pinocchio import random_robot
-
     robot = random_robot(2, 4)
     amp = jnp.array([0.3, 0.2, 0.1, 0.1])
 

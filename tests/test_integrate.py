@@ -81,3 +81,57 @@ def test_closed_loop_arm_matches_dop853_and_error_shrinks_16x(closed_loop):
     ratio = errs[1e-3] / errs[5e-4]
     print(f"RK4 closed loop vs DOP853: errors {errs}, ratio {ratio:.2f}")
     assert 16.0 * 0.75 <= ratio <= 16.0 * 1.25, (ratio, errs)
+
+
+# --- the engine's own trial against DOP853 -----------------------------------------
+
+ENGINE_T = 1.0  # [s] the first second of the trial: N = 500 and 1000 samples below
+ENGINE_DTS = (2e-3, 1e-3)  # coarse, fine
+# Bound on the engine's error at the fine dt = 1e-3: measured 1.8e-9 (3.2e-8 at 2e-3),
+# an RK4 error constant of about 2e3; an integrator of lower order would be far above.
+ENGINE_ATOL_FINE = 1e-8
+
+
+@pytest.fixture(scope="module")
+def engine_closed_loop_reference():
+    """DOP853 (rtol 1e-12) of the arm under feedback (3.1), u_ff = 0 and eta (3.7),
+    built from jilc.numpy_ref's dynamics (no code shared with the engine)."""
+    from jilc import numpy_ref as nr
+
+    robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
+    gains = jilc.paper_gains("set1")
+    Kp, Kv = np.asarray(gains.Kp), np.asarray(gains.Kv)
+
+    def f(t, y):
+        q, qd = y[:3], y[3:]
+        q_d, qd_d, qdd_d = nr.reference(t)
+        Ahat = nr.mass_matrix(estimate, q)
+        u = Ahat @ (qdd_d + Kv @ (qd_d - qd) + Kp @ (q_d - q)) + nr.disturbance(t)
+        return np.concatenate([qd, nr.forward_dynamics(robot, q, qd, u)])
+
+    q0, qd0, _ = nr.reference(0.0)
+    sol = solve_ivp(f, (0.0, ENGINE_T), np.concatenate([q0, qd0]), method="DOP853",
+                    rtol=DOP853_RTOL, atol=1e-14, dense_output=True)
+    assert sol.success
+    return robot, estimate, gains, sol.sol
+
+
+def test_engine_trial_matches_dop853_and_error_shrinks_16x(engine_closed_loop_reference):
+    """The first trial (u_0 = 0) of run_ilc, nothing cut (eps = 1e9, "bea" and "ilc"):
+    its sampled q is RK4 of the closed loop, so it approaches DOP853 at fourth order."""
+    robot, estimate, gains, dense = engine_closed_loop_reference
+    errs = {}
+    for dt in ENGINE_DTS:
+        res = jilc.run_ilc(robot, estimate, gains, ["bea", "ilc"], dt=dt, T=ENGINE_T, eps=1e9,
+                           max_iterations=1)
+        assert not res.cut.any() and not res.diverged.any()
+        assert res.t.size == round(ENGINE_T / dt) + 1
+        # nothing is cut, so the BEA run is the ILC run
+        np.testing.assert_allclose(res.q[0], res.q[1], rtol=0, atol=1e-13)
+        ref = dense(res.t)[:3].T  # (N+1, 3) positions
+        errs[dt] = float(np.max(np.abs(res.q[0] - ref)))
+    coarse, fine = ENGINE_DTS
+    ratio = errs[coarse] / errs[fine]
+    print(f"engine trial vs DOP853: errors {errs}, ratio {ratio:.2f}")
+    assert errs[fine] < ENGINE_ATOL_FINE, errs
+    assert 16.0 * 0.75 <= ratio <= 16.0 * 1.25, (ratio, errs)

@@ -1,5 +1,5 @@
 """Tests of the plain-NumPy reference (jilc.numpy_ref): dynamics against Pinocchio,
-reference (3.3) / disturbance (3.7), the stop rule of SPEC section 3, and short
+reference (3.3) / disturbance (3.7), the stop rules of docs/model.md section 3, and short
 learning runs with gain set 1 (3.8)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 
 import jilc
 from jilc import numpy_ref as nr
-from jilc.model.robot import Robot
+from tests.helpers import pinocchio_model, random_robot
 
 pin = pytest.importorskip("pinocchio")
 
@@ -26,60 +26,14 @@ ESTIMATE = jilc.paper_robot(masses=(0.12, 0.4, 0.28))
 # Dynamics vs Pinocchio
 # ---------------------------------------------------------------------------------
 
-
-def _pinocchio_model(robot: Robot):
-    model = pin.Model()
-    model.gravity.linear = np.asarray(robot.gravity, dtype=float)
-    parent = 0
-    for i in range(len(robot.masses)):
-        offset = np.zeros(3) if i == 0 else np.asarray(robot.links[i - 1], dtype=float)
-        joint = model.addJoint(
-            parent,
-            pin.JointModelRevoluteUnaligned(*np.asarray(robot.axes[i], dtype=float)),
-            pin.SE3(np.eye(3), offset),
-            f"joint{i + 1}",
-        )
-        inertia = pin.Inertia(
-            float(robot.masses[i]),
-            np.asarray(robot.coms[i], dtype=float),
-            np.asarray(robot.inertias[i], dtype=float),
-        )
-        model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
-        parent = joint
-    return model
-
-
-def _random_chain(n: int, seed: int) -> Robot:
-    rng = np.random.default_rng(seed)
-    axes = rng.normal(size=(n, 3))
-    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    links = rng.uniform(-0.4, 0.4, size=(n, 3))
-    masses = rng.uniform(0.3, 2.0, size=n)
-    coms = rng.uniform(-0.2, 0.2, size=(n, 3))
-    inertias = []
-    for m in masses:  # a rotated solid box: physically valid principal moments
-        a, b, c = rng.uniform(0.05, 0.3, size=3)
-        principal = m / 12.0 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
-        Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-        inertias.append(Q @ np.diag(principal) @ Q.T)
-    robot = Robot(
-        axes=axes,
-        links=links,
-        masses=masses,
-        coms=coms,
-        inertias=np.array(inertias),
-        gravity=np.array([0.4, -1.1, -9.81]),
-        viscous=rng.uniform(0.1, 0.5, size=n),
-        coulomb=rng.uniform(0.05, 0.3, size=n),
-    )
-    jilc.validate_robot(robot)
-    return robot
-
+# Gravity off the world z axis: a wrong gravity direction cannot hide behind the
+# paper's convention.
+TILTED_GRAVITY = (0.4, -1.1, -9.81)
 
 ROBOTS = {
     "paper": jilc.paper_robot(),
     "paper_friction": jilc.paper_robot(viscous=(0.2, 0.3, 0.1), coulomb=(0.05, 0.1, 0.2)),
-    "random4": _random_chain(4, seed=7),
+    "random4": random_robot(7, 4, gravity=TILTED_GRAVITY),
 }
 
 
@@ -87,7 +41,7 @@ ROBOTS = {
 def test_dynamics_match_pinocchio(name):
     robot = ROBOTS[name]
     n = len(robot.masses)
-    model = _pinocchio_model(robot)
+    model = pinocchio_model(robot)
     data = model.createData()
     rng = np.random.default_rng(123)
     for _ in range(50):

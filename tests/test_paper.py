@@ -1,4 +1,10 @@
-"""The paper's experiment: 3 gain sets x BEA, CO, disturbance on, dt = 1e-3, one batch."""
+"""The paper's experiment: 3 gain sets x BEA, CO, disturbance on, dt = 1e-3, one batch.
+
+The counts below are the ones the README reports ("Results of the paper's
+experiment"; the set-1 errors are in "The main job"). The engine is deterministic
+on a given machine, so they are asserted exactly: a change of any count is a
+change of the README's table. Paper claims 1-4 are those of docs/model.md section 8.
+"""
 
 import numpy as np
 import pytest
@@ -6,13 +12,30 @@ import pytest
 import jilc
 
 SETS = ("set1", "set2", "set3")
+DT = 1e-3
+EPS = 0.3  # the paper's BEA radius (the default)
+MU = 0.005  # the paper's accuracy goal (3.6) (the default)
+
+# README, "Results of the paper's experiment": (BEA, CO) per gain set.
+README_ITERATIONS = {"set1": (18, 12), "set2": (24, 20), "set3": (26, 24)}
+README_CUT_TRIALS = {"set1": (10, 2), "set2": (8, 2), "set3": (11, 4)}
+# README, "The main job": final max |e_i| of set 1 as printed there, to three
+# significant figures; the measured values must round to exactly these.
+README_SET1_FINAL = {"bea": (4.97e-03, 8.96e-04, 3.83e-03), "co": (4.10e-03, 3.42e-04, 1.30e-03)}
+PRINTED = "{:.2e}"  # the README's format: three significant figures
 
 
 @pytest.fixture(scope="module")
 def paper():
     gains = jilc.stack_gains([jilc.paper_gains(s) for s in SETS for _ in range(2)])
     algos = ["bea", "co"] * 3
-    return jilc.run_ilc(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=1e-3)
+    return jilc.run_ilc(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=DT)
+
+
+def _by_set(values):
+    """(6,) in batch order -> {set: (BEA, CO)} as Python ints."""
+    values = np.asarray(values).reshape(3, 2)
+    return {s: tuple(int(v) for v in values[i]) for i, s in enumerate(SETS)}
 
 
 def test_all_six_runs_converge_within_100_iterations(paper):
@@ -26,10 +49,62 @@ def test_all_six_runs_converge_within_100_iterations(paper):
     print("\niterations", paper.iterations.tolist(), "cut trials", paper.cut_trials.tolist())
 
 
+def test_the_run_is_the_papers_setting(paper):
+    """What the counts below are measured under: disturbance (3.7) on, eps, mu, dt."""
+    np.testing.assert_array_equal(paper.disturbance_scale, 1.0)
+    np.testing.assert_array_equal(paper.eps, EPS)
+    np.testing.assert_array_equal(paper.mu, MU)
+    assert paper.algorithm == ("bea", "co") * 3
+    assert paper.substeps == 1 and paper.t.size == 6283 + 1  # N = round(2 pi / 1e-3)
+    assert paper.dt == pytest.approx(2 * np.pi / 6283, rel=1e-15)
+
+
+def test_iteration_counts_are_the_readmes(paper):
+    assert _by_set(paper.iterations) == README_ITERATIONS
+
+
+def test_cut_trial_counts_are_the_readmes(paper):
+    assert _by_set(paper.cut_trials) == README_CUT_TRIALS
+
+
+def test_set1_final_errors_are_the_readmes(paper):
+    for b, algorithm in enumerate(("bea", "co")):
+        measured = [PRINTED.format(x) for x in paper.final_max_abs_error[b]]
+        printed = [PRINTED.format(x) for x in README_SET1_FINAL[algorithm]]
+        assert measured == printed, (algorithm, paper.final_max_abs_error[b].tolist())
+
+
 def test_co_needs_fewer_iterations_than_bea_for_every_set(paper):
     """Paper claim 1."""
     it = paper.iterations.reshape(3, 2)
     assert (it[:, 1] < it[:, 0]).all(), it
+
+
+def test_both_algorithms_reject_the_disturbance_for_every_set(paper):
+    """Paper claim 2: every run reaches mu with the disturbance on, and its goal trial
+    is the first that meets the goal: every earlier trial was cut or missed mu."""
+    assert paper.converged.all() and (paper.disturbance_scale == 1.0).all()
+    assert (paper.final_max_abs_error < MU).all()
+    for b in range(6):
+        k = paper.iterations[b]
+        missed = paper.cut[b, :k] | (paper.max_abs_error[b, :k].max(axis=1) >= MU)
+        assert missed.all(), (b, k, missed)
+
+
+def test_set2_gives_fewer_bea_cut_trials_than_set1(paper):
+    """Paper claim 3: higher feedback gains (set 2) interrupt fewer BEA trials."""
+    g1, g2 = jilc.paper_gains("set1"), jilc.paper_gains("set2")
+    assert (np.diag(g2.Kp) > np.diag(g1.Kp)).all() and (np.diag(g2.Kv) > np.diag(g1.Kv)).all()
+    cuts = paper.cut_trials.reshape(3, 2)
+    assert cuts[1, 0] < cuts[0, 0], cuts
+
+
+def test_set2_needs_more_iterations_than_set1_for_both_algorithms(paper):
+    """Paper claim 4: lower learning gains (set 2) raise the iteration counts."""
+    g1, g2 = jilc.paper_gains("set1"), jilc.paper_gains("set2")
+    assert (np.diag(g2.Lp) < np.diag(g1.Lp)).all() and (np.diag(g2.Lv) < np.diag(g1.Lv)).all()
+    it = paper.iterations.reshape(3, 2)
+    assert (it[1] > it[0]).all(), it
 
 
 def test_bea_error_norm_is_capped_at_eps(paper):

@@ -1,6 +1,6 @@
 """Independent check of jilc's rigid-body dynamics against Pinocchio.
 
-The same revolute chain (SPEC section 1) is built in Pinocchio from a ``jilc.Robot``
+The same revolute chain (docs/model.md section 1) is built in Pinocchio from a ``jilc.Robot``
 and every public dynamics function is compared, on a batch of random states, with
 Pinocchio's CRBA / RNEA / ABA. Pinocchio has no joint friction, so the friction
 torque viscous*qd + coulomb*sign(qd) is added to its RNEA results and subtracted
@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import jilc
+from tests.helpers import friction_torque, pinocchio_model, random_robot
 
 pin = pytest.importorskip("pinocchio")
 
@@ -44,74 +45,6 @@ MAX_REL_DIFF: dict = {}
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def pinocchio_model(robot: jilc.Robot):
-    """The chain of ``robot`` as a Pinocchio model (no friction: Pinocchio has none).
-
-    Joint i is a revolute joint about axes[i] placed on joint i-1 at links[i-1]
-    (identity for the first), so that at q = 0 every joint frame has world axes and
-    sits at the joint's position, as link i's frame does in SPEC section 1.
-    """
-    model = pin.Model()
-    parent = 0
-    n = robot.n
-    for i in range(n):
-        if i == 0:
-            placement = pin.SE3.Identity()
-        else:
-            placement = pin.SE3(np.eye(3), np.asarray(robot.links[i - 1], dtype=np.float64))
-        joint = pin.JointModelRevoluteUnaligned(*np.asarray(robot.axes[i], dtype=np.float64))
-        parent = model.addJoint(parent, joint, placement, f"joint{i + 1}")
-        inertia = pin.Inertia(
-            float(robot.masses[i]),
-            np.asarray(robot.coms[i], dtype=np.float64),
-            np.asarray(robot.inertias[i], dtype=np.float64),
-        )
-        model.appendBodyToJoint(parent, inertia, pin.SE3.Identity())
-    model.gravity.linear = np.asarray(robot.gravity, dtype=np.float64)
-    return model
-
-
-def friction(robot: jilc.Robot, qd: np.ndarray) -> np.ndarray:
-    return np.asarray(robot.viscous) * qd + np.asarray(robot.coulomb) * np.sign(qd)
-
-
-def _unit(rng, size=None):
-    v = rng.normal(size=(size, 3) if size else 3)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def random_robot(seed: int, n: int) -> jilc.Robot:
-    """A random n-joint chain with friction, from numpy's default_rng(seed)."""
-    rng = np.random.default_rng(seed)
-    axes = _unit(rng, n)
-    links = _unit(rng, n) * rng.uniform(0.1, 1.0, size=(n, 1))
-    masses = rng.uniform(0.1, 2.0, size=n)
-    # COM somewhere along the link, plus an off-axis offset
-    coms = rng.uniform(0.2, 0.8, size=(n, 1)) * links + rng.normal(0.0, 0.05, size=(n, 3))
-    inertias = []
-    for i in range(n):
-        # principal moments from positive second moments of a mass distribution
-        # (Ixx = m (s_y + s_z) etc.), so they satisfy the triangle inequality
-        s = rng.uniform(0.002, 0.05, size=3)
-        principal = masses[i] * np.array([s[1] + s[2], s[0] + s[2], s[0] + s[1]])
-        rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-        inertia = rot @ np.diag(principal) @ rot.T
-        inertias.append(0.5 * (inertia + inertia.T))
-    robot = jilc.Robot(
-        axes=axes.astype(np.float64),
-        links=links.astype(np.float64),
-        masses=masses.astype(np.float64),
-        coms=coms.astype(np.float64),
-        inertias=np.stack(inertias).astype(np.float64),
-        gravity=np.array([0.0, 0.0, -9.81]),
-        viscous=rng.uniform(0.05, 1.0, size=n),
-        coulomb=rng.uniform(0.05, 0.5, size=n),
-    )
-    jilc.validate_robot(robot)
-    return robot
-
 
 ROBOTS = {
     "paper": lambda: jilc.paper_robot(),
@@ -147,7 +80,7 @@ def pinocchio_reference(robot: jilc.Robot, q, qd, qdd, tau) -> dict:
     data = model.createData()
     out = {k: [] for k in QUANTITIES}
     for s in range(len(q)):
-        fr = friction(robot, qd[s])
+        fr = friction_torque(robot, qd[s])
         M = pin.crba(model, data, q[s]).copy()
         out["mass_matrix"].append(np.triu(M) + np.triu(M, 1).T)
         out["bias_forces"].append(pin.nonLinearEffects(model, data, q[s], qd[s]) + fr)

@@ -1,0 +1,1 @@
+"""jilc's test suite: a package, so that its modules share tests/helpers.py."""
