@@ -1,8 +1,12 @@
 # jilc main job: `python -m jilc` runs the paper's experiment (gain sets 1-3 x BEA, CO,
 # disturbance on, default robot and estimate) as one batched engine call.
-# Every number of SPEC is a key below or in a group; override any on the command line,
-# e.g. `python -m jilc sim.dt=1e-4 ilc.eps=0.25 gain_sets=[set1]`.
+# Override any key on the command line, e.g.
+#   python -m jilc sim.dt=1e-4 ilc.eps=0.25 gain_sets=[set1]
+# Every key's type and default is set once, in Python (jilc/app/schema.py, from the
+# paper's constants and run_ilc's defaults); the groups below hold only the options'
+# own values. `python -m jilc --cfg job` prints the composed config, `--help` the groups.
 defaults:
+  - jilc_schema
   - robot: paper
   - estimate: paper
   - gains: paper
@@ -12,13 +16,12 @@ defaults:
   - ilc: paper
   - output: default
   - grid: none
+  - override hydra/help: jilc
   - _self_
-
-# Which gain sets (names under `gains.sets`, or `custom` for gains.custom) to run.
-gain_sets: [set1, set2, set3]
 
 hydra:
   job:
+    name: jilc            # the log file: jilc.log
     chdir: false
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
@@ -27,8 +30,4 @@ hydra:
     subdir: ${hydra.job.num}
   callbacks:
     aggregate:
-      _target_: jilc.app.AggregateSweep
-
-# Continue an interrupted run from its checkpoint.npz (and skip finished jobs of a
-# rerun multirun: pass the same hydra.run.dir / hydra.sweep.dir).
-resume: false
+      _target_: jilc.app.sweep.AggregateSweep

@@ -1,6 +1,6 @@
 """``python -m jilc``: the paper's experiment (Hydra app; see conf/config.yaml)."""
 
-from .app.job import cli
+from .app.cli import cli
 
 if __name__ == "__main__":
     cli()

@@ -11,8 +11,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from .app.job import aggregate_sweep, format_table
-from .results import find_runs, load
+from .app.console import format_table
+from .app.sweep import aggregate_sweep
+from .results import find_runs, load, staged_files
 
 
 def report(path, *, figures: bool = True, out=None) -> list:
@@ -30,8 +31,8 @@ def report(path, *, figures: bool = True, out=None) -> list:
             from .plots import plot_all
 
             target = Path(out) / str(run_dir.relative_to(path)) if out else run_dir
-            target.mkdir(parents=True, exist_ok=True)
-            written = plot_all(dict(data.arrays), target)
+            with staged_files(target) as stage:  # each figure replaced complete, by a rename
+                written = plot_all(dict(data.arrays), stage)
             print(f"figures: {', '.join(Path(p).name for p in written)}")
     if len(runs) > 1 or runs[0] != path:
         csv_path = aggregate_sweep(path)

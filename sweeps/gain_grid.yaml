@@ -1,11 +1,8 @@
 # @package _global_
-# Feedback vs learning gains: every paper gain set with (Kp, Kv) x feedback_scale and
-# (Lp, Lv) x learning_scale, 3 x 3 jobs (each job: 3 sets x BEA, CO):
+# Feedback vs learning gains: (Kp, Kv) x feedback_scale and (Lp, Lv) x learning_scale, 3 x 3 jobs
+# (each job: the 3 paper gain sets x BEA, CO):
 #   python -m jilc -m +sweeps=gain_grid
 # (For a dense grid in ONE vmapped job, use `python -m jilc grid=kp_lp`.)
-gains:
-  feedback_scale: 1.0
-  learning_scale: 1.0
 hydra:
   sweeper:
     params:

@@ -4,5 +4,5 @@
 hydra:
   sweeper:
     params:
-      estimate.mass_scale: "[0.5,0.5,0.5],[1.0,1.0,1.0],[1.9282,1.9282,1.9282]"
+      estimate.mass_scale: 0.5,1.0,1.9282
       disturbance.scale: 0.0,1.0,2.0

@@ -43,8 +43,11 @@ def _anchor(heading: str) -> str:
 
 def test_readme_architecture_lists_every_module_and_nothing_else():
     listed = _architecture_tree()
-    modules = {str(p.relative_to(ROOT)) for p in (ROOT / "jilc").rglob("*.py") if "__pycache__" not in p.parts}
+    # every module; a subpackage's __init__.py only re-exports, its folder's line stands for it
+    modules = {str(p.relative_to(ROOT)) for p in (ROOT / "jilc").rglob("*.py")
+               if "__pycache__" not in p.parts and not (p.name == "__init__.py" and p.parent != ROOT / "jilc")}
     listed_modules = {p for p in listed if p.startswith("jilc/") and p.endswith(".py")}
+    assert {p.rsplit("/", 1)[0] for p in modules} <= listed | {"jilc"}, "a subpackage's folder is not listed"
     assert modules - listed_modules == set(), "modules missing from the README architecture"
     assert listed_modules - modules == set(), "README architecture lists modules that do not exist"
     for p in listed:  # folders and files named outside jilc/ exist too
@@ -71,3 +74,13 @@ def test_every_cited_section_of_the_model_doc_exists():
             cited |= set(re.findall(r"docs/model\.md#([\w\-]+)", path.read_text(errors="replace")))
     assert cited, "nothing cites docs/model.md"
     assert cited - anchors == set(), f"cited sections missing from docs/model.md; it has {sorted(anchors)}"
+
+
+def test_the_readme_bad_value_example_is_what_the_cli_prints(tmp_path):
+    import sys
+
+    block = README.split("$ python -m jilc ilc.eps=-1\n", 1)[1].split("```", 1)[0].strip()
+    proc = subprocess.run([sys.executable, "-m", "jilc", "ilc.eps=-1", f"hydra.run.dir={tmp_path}"],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1] == block

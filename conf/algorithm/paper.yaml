@@ -1,3 +1,3 @@
 # @package _global_
-# Which algorithms to run for every gain set: bea, co, ilc (unconstrained baseline).
-algorithms: [bea, co]
+# The paper's algorithms for every gain set: algorithms = [bea, co] (the schema's default).
+# Any of bea, co, ilc (the unconstrained baseline): algorithms=[co,ilc]; all three: algorithm=all

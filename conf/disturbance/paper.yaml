@@ -1,2 +1,2 @@
-# The recurring joint-torque disturbance eta of (3.7), times `scale` (0 turns it off).
-scale: 1.0
+# The recurring joint-torque disturbance eta of (3.7), times `scale` (default 1, run_ilc's).
+# disturbance.scale=2 doubles it; disturbance=off turns it off.

@@ -1,3 +1,3 @@
-# A perfect model: Ahat = A, rho = 0.
-radius: 0.02
-mass_scale: [1.0, 1.0, 1.0]
+# A perfect model, Ahat = A (rho = 0):   python -m jilc estimate=exact
+radius: ${robot.radius}
+mass_scale: 1.0

@@ -10,4 +10,4 @@ defaults:
   - override /sim: paper
   - override /ilc: paper
   - override /grid: none
-gain_sets: [set1, set2, set3]
+# gain_sets, algorithms and every number: the schema's defaults (jilc/app/schema.py).

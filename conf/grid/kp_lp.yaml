@@ -3,6 +3,5 @@
 # Every run uses the `base` gain set with gains x and y replaced by
 # value * identity; the result is a heat-map of iterations per algorithm.
 enabled: true
-base: set1
 x: {name: Kp, start: 40.0, stop: 200.0, num: 32}
 y: {name: Lp, start: 20.0, stop: 160.0, num: 32}

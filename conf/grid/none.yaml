@@ -1,2 +1,1 @@
-# No in-process grid: run gain_sets x algorithms.
-enabled: false
+# No in-process grid: run gain_sets x algorithms (grid.enabled = false, the default).

@@ -1,5 +1,6 @@
-figures: true           # write the PNG figures
-progress: true          # progress bar over ILC iterations (false = quiet)
-trajectory_every: 20    # keep every trial's positions every this many samples (0 = last trial only)
-rho: true               # compute rho of (2.4) for the report
-checkpoint_every: 1     # save u_k and the histories to checkpoint.npz every this many iterations (0 = never)
+# What the job writes and prints (defaults in jilc/app/schema.py, OutputConf):
+#   output.figures            write the PNG figures
+#   output.progress           progress bar over ILC iterations (false = quiet)
+#   output.trajectory_every   keep every trial's positions every this many samples (0 = last trial only)
+#   output.rho                compute rho of (2.4) for the report
+#   output.checkpoint_every   save u_k and the histories to checkpoint.npz every this many iterations (0 = never)

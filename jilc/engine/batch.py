@@ -192,9 +192,9 @@ def prepare(
     n, algos = _check_model(robot, estimate, algorithm, dtype)
     substeps = check_positive_int(substeps, "substeps")
     if not (np.isfinite(T) and T > 0):
-        raise ValueError(f"T: must be finite and > 0, got {T!r}")
+        raise ValueError(f"T: must be finite and > 0, got {float(T)!r}")
     if not (np.isfinite(dt) and 0 < dt <= T):
-        raise ValueError(f"dt: must be in (0, T={T:g}], got {dt!r}")
+        raise ValueError(f"dt: must be in (0, T={T:g}], got {float(dt)!r}")
 
     mats = gain_matrices(gains, n)
     B = _batch_size(
@@ -208,7 +208,7 @@ def prepare(
     for field, m in zip(GAIN_FIELDS, mats):
         bad = ~np.isfinite(m) | (m < 0)
         if bad.any():
-            raise ValueError(f"gains.{field}: entries must be finite and >= 0, got {m[bad][0]!r}")
+            raise ValueError(f"gains.{field}: entries must be finite and >= 0, got {float(m[bad][0])!r}")
     if bounds is None:  # one evaluation of the reference for the whole batch
         q_min, q_max = default_bounds(eps_b, T, reference=reference)
     else:
@@ -264,10 +264,10 @@ def _per_run_values(B: int, eps, mu, disturbance_scale, divergence_guard) -> tup
     for name, values in (("eps", eps_b), ("mu", mu_b), ("divergence_guard", guard_b)):
         bad = ~(np.isfinite(values) & (values > 0))
         if bad.any():
-            raise ValueError(f"{name}: must be finite and > 0, got {values[bad][0]!r}")
+            raise ValueError(f"{name}: must be finite and > 0, got {float(values[bad][0])!r}")
     bad = ~(np.isfinite(scale_b) & (scale_b >= 0))
     if bad.any():
-        raise ValueError(f"disturbance_scale: must be finite and >= 0, got {scale_b[bad][0]!r}")
+        raise ValueError(f"disturbance_scale: must be finite and >= 0, got {float(scale_b[bad][0])!r}")
     return eps_b, mu_b, scale_b, guard_b
 
 
@@ -278,7 +278,9 @@ def _check_bounds(bounds, B: int, n: int, algos, reference) -> tuple:
     if not (np.all(np.isfinite(q_min)) and np.all(np.isfinite(q_max))):
         raise ValueError(f"bounds: must be finite, got q_min={q_min[0].tolist()}, q_max={q_max[0].tolist()}")
     if np.any(q_min >= q_max):
-        raise ValueError(f"bounds: need q_min < q_max, got q_min={q_min.tolist()}, q_max={q_max.tolist()}")
+        b = int(np.flatnonzero(np.any(q_min >= q_max, axis=-1))[0])
+        raise ValueError(f"bounds: need q_min < q_max, got q_min={q_min[b].tolist()}, q_max={q_max[b].tolist()}"
+                         + (f" (run {b})" if B > 1 else ""))
     q0 = np.asarray(reference(np.float64(0.0))[0])
     outside = np.any((q0 <= q_min) | (q0 >= q_max), axis=-1) & (np.asarray(algos) == "co")
     if outside.any():

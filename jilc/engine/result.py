@@ -64,7 +64,7 @@ class IlcResult:
         """One dict per run with plain Python values (for printing or a DataFrame).
 
         The columns are those of ``summary.csv`` (:func:`jilc.results.rows.table_rows`);
-        ``labels`` names each run's gain set (default: the run's index).
+        ``labels`` names each run's gain set (default: the paper set its gains equal, else "custom").
         """
         from ..results.rows import run_records, table_rows
 

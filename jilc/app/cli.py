@@ -1,0 +1,111 @@
+"""``python -m jilc``: the Hydra entry point: config -> job, signals and exit statuses.
+
+Exit statuses: 0 done, 2 a bad config value (one line ``error: KEY: ...`` on
+stderr, before the engine runs), 130 SIGINT, 143 SIGTERM. In a multirun a bad job
+is recorded as failed.json and the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import sys
+from pathlib import Path
+
+from ..results.atomic import atomic_write_text
+from .checkpoint import CHECKPOINT
+from .errors import ConfigError
+from .job import run_job
+from .paths import CONFIG_DIR, ROOT
+from .sweep import FAILED, presets_help
+
+__all__ = ["main", "cli", "compose_error", "Interrupted", "EXIT_CONFIG"]
+
+EXIT_CONFIG = 2  # a bad config value
+_EXIT_SIGNAL = {"SIGINT": 128 + signal.SIGINT, "SIGTERM": 128 + signal.SIGTERM}  # 130, 143
+
+
+class Interrupted(Exception):
+    """SIGTERM or SIGINT: stop between writes (every file is complete or absent)."""
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signal.Signals(signum).name)
+
+
+def main(cfg) -> None:
+    """Hydra task function: the config is converted once, here, to a plain dict."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+    from omegaconf import OmegaConf
+
+    logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no "no TPU" notes
+    hc = HydraConfig.get()
+    outdir = Path(hc.runtime.output_dir)
+    multirun = hc.mode == RunMode.MULTIRUN
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, _raise_interrupted)
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    try:
+        run_job(plain, outdir)
+    except ConfigError as err:  # every bad value, named by its key (the engine's checks included)
+        print(f"error: {err}", file=sys.stderr)
+        if not multirun:
+            sys.exit(EXIT_CONFIG)
+        # In a sweep, a bad job is recorded and the others (and the aggregation) go on.
+        atomic_write_text(outdir / FAILED, json.dumps({"error": str(err), "config": plain}, indent=1))
+    except Interrupted as err:
+        print(f"\ninterrupted ({err}); finished iterations are in {outdir / CHECKPOINT}; "
+              "rerun the same command with resume=true to continue", file=sys.stderr)
+        sys.exit(_EXIT_SIGNAL[str(err)])
+    else:
+        (outdir / FAILED).unlink(missing_ok=True)  # a rerun that succeeds clears an old failure
+
+
+def compose_error(ex: Exception) -> str | None:
+    """Hydra's error composing the config (a wrong type, an unknown key or option) as
+    one ``KEY: message`` line; None for any other exception."""
+    from hydra.errors import CompactHydraException, MissingConfigException
+    from omegaconf.errors import OmegaConfBaseException
+
+    cause = ex.__cause__
+    if isinstance(cause, OmegaConfBaseException) and getattr(cause, "full_key", None):
+        return f"{cause.full_key}: {cause.msg.splitlines()[0]}"
+    if isinstance(ex, MissingConfigException) and ex.missing_cfg_file and ex.options is not None:
+        group, _, option = ex.missing_cfg_file.rpartition("/")
+        return f"{group or 'config'}: no option {option!r}; expected one of {sorted(ex.options)}"
+    if isinstance(ex, CompactHydraException):
+        return " ".join(str(ex).split())
+    return None
+
+
+def cli(argv=None) -> None:
+    """``python -m jilc [overrides]``: the Hydra app with conf/ and sweeps/ on its path."""
+    import hydra
+    import jax
+    from omegaconf import OmegaConf
+
+    from ..engine.parallel import use_host_devices
+
+    use_host_devices()  # before anything touches JAX: one device per core
+    jax.config.update("jax_enable_x64", True)  # this process computes in float64 throughout
+    OmegaConf.register_new_resolver("jilc_sweeps", presets_help, replace=True)  # for --help
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not any(a.startswith("hydra.searchpath") for a in argv):
+        argv.append(f"hydra.searchpath=[file://{ROOT}]")
+    sys.argv = [sys.argv[0]] + argv
+    # Hydra prints its own errors and exits 1 unless HYDRA_FULL_ERROR is set; with it
+    # set, they reach us, and a config that does not compose gets the one-line error
+    # and exit status of any other bad value.
+    user_wants_traceback = os.environ.get("HYDRA_FULL_ERROR") == "1"
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")(main)()
+    except Exception as ex:
+        message = None if user_wants_traceback else compose_error(ex)
+        if message is None:
+            raise
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(EXIT_CONFIG)

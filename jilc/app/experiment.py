@@ -1,0 +1,232 @@
+"""Config -> :class:`Experiment`: the runs of one job as plain arrays, checked by the engine.
+
+:func:`build_experiment` takes a plain dict (from Hydra or a notebook). Types and
+list lengths are config parsing and are checked here (and by the schema); every
+range is the engine's to check: the batch goes through :func:`jilc.engine.prepare`,
+the one validation of run_ilc's arguments, and its errors are re-keyed to config
+keys (:mod:`jilc.app.errors`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import numpy as np
+
+from ..engine.batch import check_positive_int, prepare
+from ..engine.gains import GAIN_FIELDS, Gains, stack_gains
+from ..engine.memory import check_memory
+from ..model.reference import desired, disturbance
+from ..model.robot import PAPER_AXES, PAPER_MASSES, Robot, paper_estimate, paper_robot
+from .errors import ConfigError, argument_name, config_error
+from .schema import typed_config
+
+__all__ = ["Experiment", "build_experiment"]
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """Everything one job runs, as plain arrays (the numerics never see the config)."""
+
+    robot: Robot
+    estimate: Robot
+    gains: Gains  # (B, n, n) each
+    algorithms: tuple  # (B,) str
+    gain_sets: tuple  # (B,) label of each run's gains
+    kwargs: dict  # the other run_ilc keyword arguments (dt, ..., reference, disturbance)
+    grid: dict | None  # (B,) grid axes when the job is an in-process grid
+
+    @property
+    def batch(self) -> int:
+        return len(self.algorithms)
+
+
+def _array(key: str, value, shapes=None) -> np.ndarray:
+    """``value`` as float64 of one of ``shapes`` (None: any), else a ConfigError naming ``key``."""
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = None
+    if a is None and shapes is None:
+        raise ConfigError(f"{key}: expected numbers, got {value!r}")
+    if shapes is not None and (a is None or a.shape not in shapes):
+        want = " or ".join("a number" if s == () else f"a list of {s[0]}" if len(s) == 1 else
+                           f"a {s[0]}x{s[1]} list" for s in shapes)
+        raise ConfigError(f"{key}: expected {want}, got {value!r}")
+    return a
+
+
+def _models(cfg: dict) -> tuple:
+    """The true robot and the estimate (paper_robot / paper_estimate check the values)."""
+    r, e = cfg["robot"], cfg["estimate"]
+    n = len(PAPER_AXES)  # the paper chain's joints; everything after this uses robot.n
+    masses = _array("robot.masses", r["masses"], [(n,)])
+    friction = {f: _array(f"robot.{f}", r[f], [(), (n,)]) for f in ("viscous", "coulomb")}
+    scale = _array("estimate.mass_scale", e["mass_scale"], [(), (n,)])
+    try:
+        robot = paper_robot(r["radius"], masses=masses, gravity=r["gravity"], **friction)
+        # The estimate's masses are the robot's x mass_scale (paper_estimate scales PAPER_MASSES).
+        estimate = paper_estimate(e["radius"], mass_scale=scale * masses / np.asarray(PAPER_MASSES),
+                                  gravity=robot.gravity, viscous=robot.viscous, coulomb=robot.coulomb)
+    except ValueError as err:
+        raise config_error(err) from None
+    return robot, estimate
+
+
+def _gain_set(spec: dict, key: str, n: int) -> Gains:
+    """One gain set of the config as (n, n) matrices (a list of n is a diagonal)."""
+    mats = {}
+    for f in GAIN_FIELDS:
+        a = _array(f"{key}.{f}", spec[f], [(n,), (n, n)])
+        mats[f] = np.diag(a) if a.ndim == 1 else a
+    return Gains(**mats)
+
+
+def _named_sets(cfg: dict, n: int) -> dict:
+    """label -> (config key, unscaled Gains) for every name of ``gain_sets``."""
+    sets, custom = cfg["gains"]["sets"], cfg["gains"]["custom"]
+    names = list(cfg["gain_sets"])
+    if any(v is not None for v in custom.values()) and "custom" not in names:
+        names.append("custom")
+    if not names:
+        raise ConfigError("gain_sets: must name at least one gain set")
+    out = {}
+    for name in names:
+        if name == "custom":
+            base = sets.get("set1", {f: None for f in GAIN_FIELDS})
+            spec = {f: base[f] if custom[f] is None else custom[f] for f in GAIN_FIELDS}
+            out[name] = ("gains.custom.{field}", _gain_set(spec, "gains.custom", n))
+        elif name in sets:
+            out[name] = (f"gains.sets.{name}.{{field}}", _gain_set(sets[name], f"gains.sets.{name}", n))
+        else:
+            raise ConfigError(f"gain_sets: unknown gain set {name!r}; expected one of {sorted(sets) + ['custom']}")
+    return out
+
+
+def _scaled(g: Gains, fb: float, lr: float) -> Gains:
+    """(Kp, Kv) x feedback_scale, (Lp, Lv) x learning_scale."""
+    return Gains(Kp=g.Kp * fb, Kv=g.Kv * fb, Lp=g.Lp * lr, Lv=g.Lv * lr)
+
+
+def _scale_sources(fb: float, lr: float, n: int) -> list:
+    eye = np.eye(n)
+    return [("gains.feedback_scale", _scaled(Gains(eye, eye, eye, eye), fb, 1.0)),
+            ("gains.learning_scale", _scaled(Gains(eye, eye, eye, eye), 1.0, lr))]
+
+
+def _bounds(value) -> tuple | None:
+    """ilc.bounds as (Q_min, Q_max) arrays (their shapes and values are the engine's to check)."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or set(value) != {"q_min", "q_max"}:
+        raise ConfigError(f"ilc.bounds: expected null or {{q_min: [...], q_max: [...]}}, got {value!r}")
+    return tuple(_array(f"ilc.bounds.{k}", value[k]) for k in ("q_min", "q_max"))
+
+
+def _run_kwargs(cfg: dict) -> dict:
+    """run_ilc's keyword arguments from sim, ilc and disturbance (values unchecked)."""
+    sim, ilc = cfg["sim"], cfg["ilc"]
+    return dict(dt=sim["dt"], substeps=sim["substeps"], max_iterations=ilc["max_iterations"],
+                eps=ilc["eps"], mu=ilc["mu"], bounds=_bounds(ilc["bounds"]),
+                disturbance_scale=cfg["disturbance"]["scale"], T=sim["T"],
+                divergence_guard=ilc["divergence_guard"], dtype=sim["dtype"],
+                reference=desired, disturbance=disturbance)
+
+
+def _engine_check(robot, estimate, gains, algorithms, kwargs, sources=()) -> None:
+    """The engine's checks of the batch; an error names the config key.
+
+    ``sources`` are (config key, Gains) pairs the batch's gains came from (the key
+    may hold ``{field}``): a bad ``gains.<field>`` is blamed on the first source
+    whose gains alone the engine refuses.
+    """
+    args = {k: v for k, v in kwargs.items() if k != "max_iterations"}
+    try:
+        check_positive_int(kwargs["max_iterations"], "max_iterations")
+        with jax.enable_x64(True):
+            prepare(robot, estimate, gains, list(algorithms), **args)
+    except ValueError as err:
+        name = argument_name(err) or ""
+        key = _blame(robot, estimate, name, sources) if name.startswith("gains.") else None
+        raise config_error(err, key) from None
+
+
+def _blame(robot, estimate, name: str, sources) -> str | None:
+    field = name.split(".")[1]
+    for key, g in sources:
+        try:
+            with jax.enable_x64(True):
+                prepare(robot, estimate, g, "ilc")  # engine defaults for all but the gains
+        except ValueError as err:
+            if argument_name(err) == name:
+                return key.replace("{field}", field)
+    return None
+
+
+def build_experiment(cfg: dict) -> Experiment:
+    """Turn a config (plain dict; missing keys take the schema's defaults) into an
+    :class:`Experiment`; raises :class:`ConfigError` naming the key of a bad value."""
+    cfg = typed_config(cfg)
+    robot, estimate = _models(cfg)
+    n = robot.n
+    algorithms = list(cfg["algorithms"])
+    kwargs = _run_kwargs(cfg)
+    fb, lr = cfg["gains"]["feedback_scale"], cfg["gains"]["learning_scale"]
+    if cfg["grid"]["enabled"]:
+        return _grid_experiment(cfg, robot, estimate, algorithms, kwargs, fb, lr)
+    named = _named_sets(cfg, n)
+    sources = _scale_sources(fb, lr, n) + list(named.values())
+    labels = [name for name in named for _ in algorithms]
+    scaled = {name: _scaled(g, fb, lr) for name, (_, g) in named.items()}
+    # With no algorithm there is nothing to stack: one set goes to the check, which names them.
+    gains = stack_gains([scaled[name] for name in labels], n) if labels else next(iter(scaled.values()))
+    _engine_check(robot, estimate, gains, algorithms * len(named), kwargs, sources)
+    return Experiment(robot, estimate, gains, tuple(algorithms) * len(named), tuple(labels), kwargs, None)
+
+
+def _grid_experiment(cfg, robot, estimate, algorithms, kwargs, fb, lr) -> Experiment:
+    """The in-process grid: the base set with two gains replaced by value x I over a grid."""
+    grid, n = cfg["grid"], robot.n
+    base_name = grid["base"]
+    if base_name not in cfg["gains"]["sets"]:
+        raise ConfigError(f"grid.base: unknown gain set {base_name!r}; expected one of {sorted(cfg['gains']['sets'])}")
+    base = _gain_set(cfg["gains"]["sets"][base_name], f"gains.sets.{base_name}", n)
+    sources = _scale_sources(fb, lr, n) + [(f"gains.sets.{base_name}.{{field}}", base)]
+    _engine_check(robot, estimate, _scaled(base, fb, lr), algorithms, kwargs, sources)  # before N is used
+    axes = {}
+    for axis in ("x", "y"):
+        spec = grid[axis] or {}
+        if spec.get("name") not in GAIN_FIELDS:
+            raise ConfigError(f"grid.{axis}.name: expected one of {list(GAIN_FIELDS)}, got {spec.get('name')!r}")
+        num = _positive_int(spec["num"], f"grid.{axis}.num")
+        axes[axis] = (spec["name"], np.linspace(spec["start"], spec["stop"], num))
+    (xn, xs), (yn, ys) = axes["x"], axes["y"]
+    if xn == yn:
+        raise ConfigError(f"grid.y.name: must differ from grid.x.name, both are {xn!r}")
+    B = len(algorithms) * len(xs) * len(ys)
+    try:  # before any per-run array is built
+        check_memory(B, int(round(kwargs["T"] / kwargs["dt"])), n, kwargs["max_iterations"])
+    except ValueError as err:
+        raise ConfigError(f"grid: {err}") from None
+    X, Y = (a.ravel() for a in np.meshgrid(xs, ys, indexing="ij"))
+    eye = np.eye(n)
+    one = _scaled(base, fb, lr)
+    runs = one._replace(**{xn: X[:, None, None] * eye, yn: Y[:, None, None] * eye})
+    gains = Gains(*[np.tile(np.broadcast_to(m, (len(X), n, n)), (len(algorithms), 1, 1)) for m in runs])
+    algos = tuple(a for a in algorithms for _ in X)
+    sources += [(f"grid.{axis}", base._replace(**{name: values[:, None, None] * eye}))
+                for axis, (name, values) in axes.items()]
+    _engine_check(robot, estimate, gains, algos, kwargs, sources)
+    labels = tuple(f"{xn}={x:g},{yn}={y:g}" for _ in algorithms for x, y in zip(X, Y))
+    info = dict(grid_x=np.tile(X, len(algorithms)), grid_y=np.tile(Y, len(algorithms)),
+                grid_x_name=np.asarray(xn), grid_y_name=np.asarray(yn))
+    return Experiment(robot, estimate, gains, algos, labels, kwargs, info)
+
+
+def _positive_int(value, key: str) -> int:
+    """The engine's integer check (>= 1) of an app-only key, as a ConfigError."""
+    try:
+        return check_positive_int(value, key)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None

@@ -1,0 +1,173 @@
+"""The config's types and defaults: Hydra structured configs, registered in the ConfigStore.
+
+Every default of the config is set here, once, and taken from the Python object that
+holds it: the gain sets from :data:`jilc.engine.gains.PAPER_GAINS`, the robot and the
+estimate from :mod:`jilc.model.robot` (PAPER_MASSES, DEFAULT_RADIUS,
+DEFAULT_ESTIMATE_MASS_SCALE, ``paper_robot``'s defaults), the simulation and ILC
+settings from the defaults of :func:`jilc.run_ilc`; the app's own defaults (output,
+grid, gain scales, algorithms) are set here too. Why Python and not yaml: these numbers are facts of the Python API, which notebooks
+use without Hydra; stating them again in conf/ would let the two drift apart. So the
+yaml files of conf/ hold no default, only comments and the values of the options that
+differ from it (``estimate=exact``, ``disturbance=off``, ``grid=kp_lp``);
+``python -m jilc --cfg job`` prints the composed config.
+
+The types are checked by Hydra when it composes a config, and by
+:func:`typed_config` for a plain dict (a notebook's).
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from ..engine.gains import GAIN_FIELDS, PAPER_GAINS
+from ..engine.loop import run_ilc
+from ..model.robot import DEFAULT_ESTIMATE_MASS_SCALE, DEFAULT_RADIUS, PAPER_MASSES, paper_robot
+from .errors import ConfigError
+
+__all__ = ["Config", "SCHEMA", "typed_config"]
+
+SCHEMA = "jilc_schema"  # the ConfigStore name conf/config.yaml lists first in its defaults
+
+
+def _defaults(fn) -> dict:
+    """The keyword defaults of ``fn``'s signature."""
+    return {k: p.default for k, p in inspect.signature(fn).parameters.items() if p.default is not p.empty}
+
+
+_RUN, _ROBOT = _defaults(run_ilc), _defaults(paper_robot)
+
+
+def _list(values):
+    return field(default_factory=lambda: list(values))
+
+
+@dataclass
+class RobotConf:
+    """The true arm, :func:`jilc.paper_robot` (paper Table 1, homogeneous cylinders)."""
+
+    radius: float = DEFAULT_RADIUS  # [m] link radius (assumption)
+    masses: List[float] = _list(PAPER_MASSES)  # [kg] Table 1
+    gravity: List[float] = _list(_ROBOT["gravity"])  # [m/s^2]
+    viscous: Any = _ROBOT["viscous"]  # [N m s/rad], a number or a list of n
+    coulomb: Any = _ROBOT["coulomb"]  # [N m], a number or a list of n
+
+
+@dataclass
+class EstimateConf:
+    """The estimate Ahat: the robot's geometry, link masses x mass_scale.
+
+    docs/model.md#7-the-estimate-and-the-convergence-factor-rho
+    """
+
+    radius: float = DEFAULT_RADIUS
+    mass_scale: Any = _list(DEFAULT_ESTIMATE_MASS_SCALE)  # a number (every link) or a list of n
+
+
+@dataclass
+class GainSetConf:
+    """One gain set; each matrix a diagonal (list of n) or an n x n list; None = set1's."""
+
+    Kp: Any = None
+    Kv: Any = None
+    Lp: Any = None
+    Lv: Any = None
+
+
+def _paper_sets() -> dict:
+    return {name: GainSetConf(**{f: list(g[f]) for f in GAIN_FIELDS}) for name, g in PAPER_GAINS.items()}
+
+
+@dataclass
+class GainsConf:
+    sets: Dict[str, GainSetConf] = field(default_factory=_paper_sets)  # (3.8), (3.11), (3.12)
+    custom: GainSetConf = field(default_factory=GainSetConf)  # run as gain set `custom` when any is set
+    feedback_scale: float = 1.0  # multiplies Kp, Kv of every set
+    learning_scale: float = 1.0  # multiplies Lp, Lv of every set
+
+
+@dataclass
+class DisturbanceConf:
+    scale: float = _RUN["disturbance_scale"]  # factor on eta of (3.7)
+
+
+@dataclass
+class SimConf:
+    dt: float = _RUN["dt"]  # sample step; N = round(T / dt)
+    substeps: int = _RUN["substeps"]  # RK4 steps per sample
+    T: float = _RUN["T"]  # trial duration (3.3)
+    dtype: str = _RUN["dtype"]  # float64 or float32
+
+
+@dataclass
+class IlcConf:
+    eps: float = _RUN["eps"]  # BEA radius
+    mu: float = _RUN["mu"]  # accuracy goal (3.6)
+    max_iterations: int = _RUN["max_iterations"]
+    # {q_min: [...], q_max: [...]}; None: the default CO box
+    # (docs/model.md#2-assumptions-where-the-paper-is-silent). Typed Any, not a dataclass:
+    # OmegaConf 2.3 cannot merge a dict into an Optional dataclass that is None.
+    bounds: Any = _RUN["bounds"]
+    divergence_guard: float = _RUN["divergence_guard"]
+
+
+@dataclass
+class OutputConf:
+    figures: bool = True  # write the PNG figures
+    progress: bool = True  # progress bar over the iterations
+    trajectory_every: int = 20  # keep every trial's positions every this many samples (Fig. 4); 0 = last only
+    rho: bool = True  # compute rho of (2.4)
+    checkpoint_every: int = 1  # save checkpoint.npz every this many iterations; 0 = never
+
+
+@dataclass
+class AxisConf:
+    name: str = MISSING  # Kp, Kv, Lp or Lv
+    start: float = MISSING
+    stop: float = MISSING
+    num: int = MISSING
+
+
+@dataclass
+class GridConf:
+    enabled: bool = False  # an in-process grid of gains instead of gain_sets
+    base: str = "set1"  # the gain set whose x and y gains the grid replaces
+    x: Optional[AxisConf] = None
+    y: Optional[AxisConf] = None
+
+
+@dataclass
+class Config:
+    """The whole config of one job."""
+
+    robot: RobotConf = field(default_factory=RobotConf)
+    estimate: EstimateConf = field(default_factory=EstimateConf)
+    gains: GainsConf = field(default_factory=GainsConf)
+    gain_sets: List[str] = _list(PAPER_GAINS)  # names under gains.sets, or `custom`
+    algorithms: List[str] = _list(["bea", "co"])  # the paper's two; `ilc` is the unconstrained baseline
+    disturbance: DisturbanceConf = field(default_factory=DisturbanceConf)
+    sim: SimConf = field(default_factory=SimConf)
+    ilc: IlcConf = field(default_factory=IlcConf)
+    output: OutputConf = field(default_factory=OutputConf)
+    grid: GridConf = field(default_factory=GridConf)
+    resume: bool = False  # continue from checkpoint.npz; skip a job whose results are complete
+
+
+ConfigStore.instance().store(name=SCHEMA, node=Config)
+
+
+def typed_config(cfg: dict) -> dict:
+    """``cfg`` (a plain dict) checked against :class:`Config` and completed with its defaults.
+
+    Raises :class:`ConfigError` naming the key of a value of the wrong type.
+    """
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(Config), {k: v for k, v in cfg.items() if k != "hydra"})
+        return OmegaConf.to_container(merged, resolve=True, throw_on_missing=True)
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"{err.full_key or 'config'}: {err.msg.splitlines()[0]}") from None
