@@ -20,6 +20,9 @@ from .engine import stack_gains as stack_gains
 from .engine import use_host_devices as use_host_devices
 from .model import Robot as Robot
 from .model import bias_forces as bias_forces
+from .model import calibrated_model as calibrated_model
+from .model import stack_robots as stack_robots
+from .model import with_link_errors as with_link_errors
 from .model import christoffel_symbols as christoffel_symbols
 from .model import contraction_factor as contraction_factor
 from .model import coriolis_matrix as coriolis_matrix

@@ -37,8 +37,20 @@ def _batch(B: int):
     return gains, algos
 
 
+def _variant_models(B: int):
+    """B model variants: per-run link radius of the true robot and per-link estimate errors
+    (the calibration's batches: every robot and estimate field but the axes per run)."""
+    from jilc.model.robot import paper_robot, stack_robots
+    from jilc.model.variants import with_link_errors
+
+    rng = np.random.default_rng(0)
+    robots = stack_robots([paper_robot(r) for r in rng.uniform(0.01, 0.05, B)])
+    f = lambda: np.exp(rng.normal(0.0, 0.3, (B, 3)))
+    return robots, with_link_errors(robots, f(), rng.uniform(0.8, 1.2, (B, 3)), f())
+
+
 def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: int | None = None,
-              dtype: str = "float64", iterations: int = 1) -> dict:
+              dtype: str = "float64", iterations: int = 1, variants: bool = False) -> dict:
     """Time batched ILC iterations of B runs; returns a result row.
 
     Each repeat runs ``iterations`` consecutive iterations from u_0 = 0, feeding
@@ -53,7 +65,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     from jilc.engine.loop import _iteration
     from jilc.engine.parallel import Placement, choose_devices
 
-    robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
+    robot, estimate = _variant_models(B) if variants else (jilc.paper_robot(), jilc.paper_estimate())
     gains, algos = _batch(B)
     # eps (and so the CO box) so wide that no trial is cut: every run computes all
     # N + 1 samples, and the trial's early termination cannot inflate the count.
@@ -93,7 +105,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     if cut:
         raise RuntimeError(f"bench: {cut} of {B} trials were cut; the count would be wrong")
     steps = B * (N + 1)
-    return dict(impl="jax", batch=B, dt=dt, substeps=substeps, dtype=dtype,
+    return dict(impl="jax-variants" if variants else "jax", batch=B, dt=dt, substeps=substeps, dtype=dtype,
                 devices=place.devices, trial_steps_per_s=steps / best,
                 s_per_iteration=best, compile_s=compile_s, iterations=iterations)
 
@@ -173,6 +185,9 @@ def main(argv=None) -> int:
     parser.add_argument("--devices", type=int, nargs="*", default=None,
                         help="device counts to compare (default: automatic per batch size; "
                              "the largest batch is also run on 1 device when more are available)")
+    parser.add_argument("--variant-batch", type=int, nargs="*", default=[1024],
+                        help="batches of model variants (per-run robot and estimate parameters) to time "
+                             "beside the folded fixed-robot path")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
     import jax
@@ -195,6 +210,14 @@ def main(argv=None) -> int:
             print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps} {dtype} devices={row['devices']}: "
                   f"{row['trial_steps_per_s']:.3e} trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, "
                   f"compile {row['compile_s']:.1f} s", file=sys.stderr)
+    for B in args.variant_batch:
+        row = bench_jax(B, args.dt, args.substeps, args.repeat, None, "float64", args.iterations, variants=True)
+        results.append(row)
+        fixed = next((r for r in results if r["impl"] == "jax" and r["batch"] == B and r["dtype"] == "float64"
+                      and r["devices"] == row["devices"]), None)
+        ratio = f", {row['trial_steps_per_s'] / fixed['trial_steps_per_s']:.2f}x the folded path" if fixed else ""
+        print(f"jax   B={B:5d} model variants devices={row['devices']}: {row['trial_steps_per_s']:.3e} "
+              f"trial-steps/s, compile {row['compile_s']:.1f} s{ratio}", file=sys.stderr)
     if args.single_dt:
         row = bench_jax(1, args.single_dt, 1, max(1, args.repeat - 1), iterations=args.iterations)
         results.append(row)

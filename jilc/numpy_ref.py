@@ -298,6 +298,39 @@ def disturbance(t):
     )
 
 
+def disturbance_derivatives(t) -> tuple:
+    """(eta, eta', eta'') of (3.7), differentiated by hand:
+    eta_1' = 3 e^{-t/2} (1 - t/2), eta_1'' = e^{-t/2} (0.75 t - 3);
+    eta_2' = 16 t e^{-4t}, eta_2'' = 16 e^{-4t} (1 - 4t); eta_3' = sin 2t, eta_3'' = 2 cos 2t."""
+    t = np.asarray(t, dtype=np.float64)
+    e1, e4 = np.exp(-0.5 * t), np.exp(-4.0 * t)
+    d1 = np.stack((3.0 * e1 * (1.0 - 0.5 * t), 16.0 * t * e4, np.sin(2.0 * t)), axis=-1)
+    d2 = np.stack((e1 * (0.75 * t - 3.0), 16.0 * e4 * (1.0 - 4.0 * t), 2.0 * np.cos(2.0 * t)), axis=-1)
+    return disturbance(t), d1, d2
+
+
+def excursions(res: "TrialResult", eps: float, q_min, q_max) -> dict:
+    """The trial's worst excursions outside the eps-hypercylinder and the CO box, from
+    its recorded errors and outputs over the measured samples 0..j* (a diverged
+    sample is not measured): {region: (largest excess [rad], samples outside, joint)},
+    joint -1 and excess 0 if never outside."""
+    N = res.e.shape[0] - 1
+    last = (res.j_star - 1 if res.diverged else res.j_star) if res.j_star <= N else N
+    e, y = res.e[: last + 1], res.y[: last + 1]
+    out = {}
+    cyl = np.linalg.norm(e, axis=1) - eps
+    box_each = np.maximum(y - np.asarray(q_max), np.asarray(q_min) - y)
+    for region, excess, joint_of in (("cylinder", cyl, lambda j: int(np.argmax(np.abs(e[j])))),
+                                     ("box", box_each.max(axis=1), lambda j: int(np.argmax(box_each[j])))):
+        outside = np.flatnonzero(excess >= 0)
+        if outside.size == 0:
+            out[region] = (0.0, 0, -1)
+        else:
+            worst = int(outside[np.argmax(excess[outside])])
+            out[region] = (float(excess[worst]), int(outside.size), joint_of(worst))
+    return out
+
+
 # ---------------------------------------------------------------------------------
 # One trial (docs/model.md#4-one-trial)
 # ---------------------------------------------------------------------------------
@@ -317,6 +350,7 @@ class TrialResult(NamedTuple):
     e: np.ndarray  # (N+1, n) e_j = q_d(t_j) - q_j for j <= j*, zero after
     converged_trial: bool  # j* == N+1 and max_abs_error < mu for every joint
     diverged: bool  # state non-finite / beyond divergence_guard (see module doc)
+    y: np.ndarray  # (N+1, n) measured output (q, or q + disturbance for "output"), frozen like q
 
 
 def _gain(K, n: int, name: str) -> np.ndarray:
@@ -350,6 +384,7 @@ def trial(
     disturbance_scale: float = 1.0,
     mu: float = 0.005,
     divergence_guard: float = 1e6,
+    placement: str = "torque",
 ) -> TrialResult:
     """One trial of BEA-ILC / CO-ILC / ILC, docs/model.md#4-one-trial taken literally.
 
@@ -387,6 +422,10 @@ def trial(
       mu: accuracy goal on max_j |e_i(t_j)|.
       divergence_guard: a sampled |q_i| or |q'_i| above it (or a non-finite state)
         ends the trial as diverged (see the module docstring).
+      placement: where the scaled disturbance d = scale eta enters: "torque" (added to
+        the joint torque, as above), "acceleration" (added to q'') or "output" (the
+        controller, the learning law and the constraints see y = q + d, y' = q' + d',
+        y'' = q'' + d'', with d', d'' of :func:`disturbance_derivatives`; Ahat at y).
 
     Returns:
       :class:`TrialResult`. Sampled states after j* are frozen at the state of
@@ -428,22 +467,30 @@ def trial(
         + np.array([0.0, 0.5, 1.0])[None, None, :] * h
     )
     s_q, s_qd, s_qdd = reference(stage_t)  # (N, substeps, 3, n)
-    s_eta = ds * disturbance(stage_t)
-    eta_samples = ds * disturbance(t)
+    if placement not in ("torque", "acceleration", "output"):
+        raise ValueError(f"placement: expected torque, acceleration or output, got {placement!r}")
+    s_d = ds * np.stack(disturbance_derivatives(stage_t))  # (3, N, substeps, 3, n): d, d', d''
+    d_samples = ds * np.stack(disturbance_derivatives(t))  # (3, N+1, n)
+    zero = np.zeros(n)
 
-    def acceleration(uj, q, qd, q_d, qd_d, qdd_d, eta):
-        """True q'' under feedback (3.1) + feed-forward uj + disturbance; also Ahat."""
+    def acceleration(uj, q, qd, q_d, qd_d, qdd_d, d):
+        """True q'' under feedback (3.1) + feed-forward uj + disturbance d = (d, d', d'');
+        also Ahat and the measured (y, y', y'' - q'')."""
+        out = placement == "output"
+        y, yd = (q + d[0], qd + d[1]) if out else (q, qd)
         kin = true.kinematics(q)
         Iw = true.inertia_world(kin)
         A = true.mass_matrix(kin, Iw)
         b = true.bias_forces(kin, qd, Iw)
-        Ahat = est.mass_matrix(kin if share else est.kinematics(q))
-        tau = uj + Ahat @ (qdd_d + Kv @ (qd_d - qd) + Kp @ (q_d - q)) + eta
-        return np.linalg.solve(A, tau - b), Ahat
+        Ahat = est.mass_matrix(est.kinematics(y) if out or not share else kin)
+        tau = uj + Ahat @ (qdd_d + Kv @ (qd_d - yd) + Kp @ (q_d - y)) + (d[0] if placement == "torque" else zero)
+        qdd = np.linalg.solve(A, tau - b) + (d[0] if placement == "acceleration" else zero)
+        return qdd, Ahat, (y, yd, d[2] if out else zero)
 
     Q = np.zeros((N + 1, n))
     QD = np.zeros((N + 1, n))
     E = np.zeros((N + 1, n))
+    Y = np.zeros((N + 1, n))
     u_next = u.copy()
     j_star, stop_joint, diverged = N + 1, -1, False
     q, qd = qr[0].copy(), qdr[0].copy()
@@ -454,10 +501,12 @@ def trial(
             if not finite:
                 diverged, j_star = True, j
                 if j > 0:  # freeze at the last finite sample
-                    Q[j], QD[j], E[j] = Q[j - 1], QD[j - 1], E[j - 1]
+                    Q[j], QD[j], E[j], Y[j] = Q[j - 1], QD[j - 1], E[j - 1], Y[j - 1]
                 break
             Q[j], QD[j] = q, qd
-            e = qr[j] - q
+            y = q + d_samples[0, j] if placement == "output" else q
+            Y[j] = y
+            e = qr[j] - y
             E[j] = e
             # Constraint check on the sampled state x_j (a finite violating state is
             # a cut, whatever its size).
@@ -466,41 +515,41 @@ def trial(
                     j_star, stop_joint = j, int(np.argmax(np.abs(e)))
                     break
             elif algorithm == "co":
-                out = (q <= q_min) | (q >= q_max)
+                out = (y <= q_min) | (y >= q_max)
                 if np.any(out):
                     j_star, stop_joint = j, int(np.argmax(out))
                     break
             # Divergence guard: a state beyond it that the constraint did not stop.
             if max(np.abs(q).max(), np.abs(qd).max()) > divergence_guard:
                 diverged, j_star = True, j
-                Q[j], QD[j], E[j] = (Q[j - 1], QD[j - 1], E[j - 1]) if j > 0 else (Q[j], QD[j], E[j])
+                Q[j], QD[j], E[j], Y[j] = (Q[j - 1], QD[j - 1], E[j - 1], Y[j - 1]) if j > 0 else (Q[j], QD[j], E[j], Y[j])
                 break
             # Learning law (3.2) at sample j. The acceleration at x_j under the
             # control applied at t_j is the first RK4 stage of the interval.
-            qdd_j, Ahat = acceleration(
-                u[j], q, qd, qr[j], qdr[j], qddr[j], eta_samples[j]
+            qdd_j, Ahat, (y, yd, ydd_offset) = acceleration(
+                u[j], q, qd, qr[j], qdr[j], qddr[j], d_samples[:, j]
             )
             u_next[j] = u[j] + Ahat @ (
-                qddr[j] - qdd_j + Lv @ (qdr[j] - qd) + Lp @ (qr[j] - q)
+                qddr[j] - (qdd_j + ydd_offset) + Lv @ (qdr[j] - yd) + Lp @ (qr[j] - y)
             )
             if j == N:
                 break
             # Integrate to t_{j+1}: `substeps` classic RK4 steps, u held at u[j].
             for m in range(substeps):
-                sq, sqd, sqdd, seta = s_q[j, m], s_qd[j, m], s_qdd[j, m], s_eta[j, m]
+                sq, sqd, sqdd, sd = s_q[j, m], s_qd[j, m], s_qdd[j, m], s_d[:, j, m]
                 if m == 0:
                     k1v = qdd_j  # same time t_j, same state, same control
                 else:
-                    k1v, _ = acceleration(u[j], q, qd, sq[0], sqd[0], sqdd[0], seta[0])
+                    k1v = acceleration(u[j], q, qd, sq[0], sqd[0], sqdd[0], sd[:, 0])[0]
                 k1q = qd
                 q2, qd2 = q + 0.5 * h * k1q, qd + 0.5 * h * k1v
-                k2v, _ = acceleration(u[j], q2, qd2, sq[1], sqd[1], sqdd[1], seta[1])
+                k2v = acceleration(u[j], q2, qd2, sq[1], sqd[1], sqdd[1], sd[:, 1])[0]
                 k2q = qd2
                 q3, qd3 = q + 0.5 * h * k2q, qd + 0.5 * h * k2v
-                k3v, _ = acceleration(u[j], q3, qd3, sq[1], sqd[1], sqdd[1], seta[1])
+                k3v = acceleration(u[j], q3, qd3, sq[1], sqd[1], sqdd[1], sd[:, 1])[0]
                 k3q = qd3
                 q4, qd4 = q + h * k3q, qd + h * k3v
-                k4v, _ = acceleration(u[j], q4, qd4, sq[2], sqd[2], sqdd[2], seta[2])
+                k4v = acceleration(u[j], q4, qd4, sq[2], sqd[2], sqdd[2], sd[:, 2])[0]
                 k4q = qd4
                 q = q + (h / 6.0) * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
                 qd = qd + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
@@ -509,6 +558,7 @@ def trial(
     if j_star <= N:
         Q[j_star + 1 :] = Q[j_star]
         QD[j_star + 1 :] = QD[j_star]
+        Y[j_star + 1 :] = Y[j_star]
     # Error maxima over the measured samples 0..j*: the violating sample was
     # measured (so a cut BEA trial reports ||e|| >= eps, as in the paper's Fig. 3);
     # a diverged sample was not (samples j < j*, sample 0 alone if j* = 0).
@@ -531,6 +581,7 @@ def trial(
         e=E,
         converged_trial=converged_trial,
         diverged=bool(diverged),
+        y=Y,
     )
 
 
@@ -559,6 +610,7 @@ def run(
     disturbance_scale: float = 1.0,
     divergence_guard: float = 1e6,
     keep_trials: bool = True,
+    placement: str = "torque",
 ) -> dict:
     """A whole learning run: trials k = 0, 1, ... with u_0 = 0 (docs/model.md#4-one-trial).
 
@@ -593,7 +645,7 @@ def run(
             robot, estimate, Kp, Kv, Lp, Lv, u,
             dt_eff=dt_eff, N=N, substeps=substeps, algorithm=algorithm, eps=eps,
             q_max=q_max, q_min=q_min, disturbance_scale=disturbance_scale, mu=mu,
-            divergence_guard=divergence_guard,
+            divergence_guard=divergence_guard, placement=placement,
         )  # fmt: skip
         results.append(res)
         u_last = u

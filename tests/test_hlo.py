@@ -47,6 +47,6 @@ def kernels_per_sample(B: int) -> int:
     return sum(1 for m in ops if m and m.group(1) not in NOT_KERNELS)
 
 
-@pytest.mark.parametrize("B,expected", [(1, 26), (64, 25)])
+@pytest.mark.parametrize("B,expected", [(1, 27), (64, 26)])
 def test_kernels_per_sample_as_the_readme_states(B, expected):
     assert kernels_per_sample(B) == expected

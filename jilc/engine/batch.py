@@ -18,14 +18,19 @@ import numpy as np
 
 from ..model.reference import desired as paper_desired
 from ..model.reference import disturbance as paper_disturbance
-from ..model.robot import Robot, validate_robot
+from ..model.robot import FIELD_NDIM, Robot, robot_batch_size, validate_robot
 from .gains import GAIN_FIELDS, Gains, gain_matrices
 
-__all__ = ["ALGORITHMS", "DTYPES", "ILC", "BEA", "CO", "CHUNK", "SMALL_BATCH", "SMALL_CHUNK",
+__all__ = ["ALGORITHMS", "DTYPES", "ILC", "BEA", "CO", "PLACEMENTS", "TORQUE", "ACCELERATION", "OUTPUT", "CHUNK", "SMALL_BATCH", "SMALL_CHUNK",
            "Params", "Static", "Batch", "prepare", "default_bounds", "pad_samples", "check_positive_int"]
 
 ALGORITHMS = ("ilc", "bea", "co")  # index = the code carried per run
 ILC, BEA, CO = 0, 1, 2
+# Where the disturbance eta (3.7) enters (docs/model.md#2-assumptions-where-the-paper-is-silent):
+# a joint torque added to u, an acceleration (the torque A(q) eta), or an offset of
+# the measured output (y = q + eta, and its derivatives).
+PLACEMENTS = ("torque", "acceleration", "output")
+TORQUE, ACCELERATION, OUTPUT = 0, 1, 2
 DTYPES = ("float64", "float32")
 # Samples per chunk of a trial's scan: a trial ends at the first chunk boundary at
 # which no run of the batch is alive, so a cut trial costs at most this many extra
@@ -73,14 +78,21 @@ class Params(NamedTuple):
     q_max: tuple  # n x (B,)
     disturbance_scale: jnp.ndarray  # (B,)
     guard: jnp.ndarray  # (B,) divergence guard on |q|, |q'|
+    placement: jnp.ndarray  # (B,) int32 index into PLACEMENTS
+    robot: dict  # per-run fields of the true robot (model variants), batch axis last
+    estimate: dict  # per-run fields of the estimate, batch axis last
 
 
 class _Frozen:
-    """A robot as a hashable compile-time constant (its parameters fold into the code)."""
+    """A robot as a hashable compile-time constant (its parameters fold into the code).
+
+    Fields that differ between the runs of a batch are None here; they travel as
+    array leaves (``Params.robot`` / ``Params.estimate``) instead.
+    """
 
     def __init__(self, robot: Robot):
-        self.robot = Robot(*[np.asarray(x, dtype=np.float64) for x in robot])
-        self._key = tuple((x.shape, x.tobytes()) for x in self.robot)
+        self.robot = Robot(*[None if x is None else np.asarray(x, dtype=np.float64) for x in robot])
+        self._key = tuple(None if x is None else (x.shape, x.tobytes()) for x in self.robot)
 
     def __hash__(self):
         return hash(self._key)
@@ -106,6 +118,7 @@ class Static:
     estimate: _Frozen
     reference: Callable
     disturbance: Callable
+    placements: tuple = (TORQUE,)  # the disturbance placements present in the batch (code for each)
 
     @property
     def samples(self) -> int:
@@ -143,11 +156,33 @@ def _leading(value, unbatched_ndim: int) -> int:
     return a.shape[0] if a.ndim > unbatched_ndim else 1
 
 
-def _same_kinematics(robot: Robot, estimate: Robot) -> bool:
-    return all(
-        np.array_equal(np.asarray(getattr(robot, f)), np.asarray(getattr(estimate, f)))
-        for f in ("axes", "links", "coms")
-    )
+def _same_kinematics(robot: Robot, estimate: Robot, B: int) -> bool:
+    """Robot and estimate share joint axes, links and COMs in every run."""
+    def full(x, f):
+        return np.broadcast_to(np.asarray(getattr(x, f)), (B,) + np.shape(getattr(x, f))[-FIELD_NDIM[f]:])
+    return all(np.array_equal(full(robot, f), full(estimate, f)) for f in ("axes", "links", "coms"))
+
+
+def _split_model(robot: Robot, B: int) -> tuple:
+    """(Robot of the fields every run shares, dict of the per-run fields, batch axis last).
+
+    Shared fields fold into the compiled code (structural zeros vanish); a field that
+    differs between runs is an array leaf, so thousands of model variants run in one
+    compiled call. The joint axes fix the code's structure and must be shared.
+    """
+    fixed, leaves = {}, {}
+    for f, d in FIELD_NDIM.items():
+        a = np.asarray(getattr(robot, f), dtype=np.float64)
+        if a.ndim == d + 1 and np.all(a == a[:1]):
+            a = a[0]
+        if a.ndim == d:
+            fixed[f] = a
+        elif f == "axes":
+            raise ValueError("robot.axes: the joint axes must be the same in every run of a batch")
+        else:
+            fixed[f] = None
+            leaves[f] = np.moveaxis(np.broadcast_to(a, (B,) + a.shape[1:]), 0, -1)
+    return Robot(**fixed), leaves
 
 
 def _nested(m: np.ndarray, dtype="float64") -> tuple:
@@ -160,7 +195,7 @@ class Batch:
     """A validated batch, ready for the jitted iteration: static part and array leaves."""
 
     st: Static
-    p: _Params
+    p: Params
     algorithms: tuple
     gains: Gains  # (B, n, n) each
     eps: np.ndarray
@@ -168,6 +203,7 @@ class Batch:
     q_min: np.ndarray
     q_max: np.ndarray
     disturbance_scale: np.ndarray
+    placements: tuple = ()  # (B,) str, where each run's disturbance enters
 
 
 def prepare(
@@ -186,6 +222,8 @@ def prepare(
     divergence_guard=1e4,
     reference: Callable = paper_desired,
     disturbance: Callable = paper_disturbance,
+    disturbance_placement="torque",
+    co_margin=None,
     dtype: str = "float64",
 ) -> Batch:
     """Validate the arguments of :func:`run_ilc` and build the batch (see there)."""
@@ -197,31 +235,42 @@ def prepare(
         raise ValueError(f"dt: must be in (0, T={T:g}], got {float(dt)!r}")
 
     mats = gain_matrices(gains, n)
+    places = [disturbance_placement] if isinstance(disturbance_placement, str) else list(disturbance_placement)
+    for name in places:
+        if name not in PLACEMENTS:
+            raise ValueError(f"disturbance_placement: unknown name {name!r}; expected one of {list(PLACEMENTS)}")
     B = _batch_size(
-        *(m.shape[0] for m in mats), len(algos),
+        *(m.shape[0] for m in mats), len(algos), len(places), robot_batch_size(robot), robot_batch_size(estimate),
         _leading(eps, 0), _leading(mu, 0), _leading(disturbance_scale, 0),
+        *([] if co_margin is None else [_leading(co_margin, 0)]),
         *([] if bounds is None else [_leading(bounds[0], 1), _leading(bounds[1], 1)]),
     )
     mats = [np.broadcast_to(m, (B, n, n)).copy() for m in mats]
     algos = algos * B if len(algos) == 1 else algos
+    places = places * B if len(places) == 1 else places
+    robot_fixed, robot_leaves = _split_model(robot, B)
+    estimate_fixed, estimate_leaves = _split_model(estimate, B)
     eps_b, mu_b, scale_b, guard_b = _per_run_values(B, eps, mu, disturbance_scale, divergence_guard)
     for field, m in zip(GAIN_FIELDS, mats):
         bad = ~np.isfinite(m) | (m < 0)
         if bad.any():
             raise ValueError(f"gains.{field}: entries must be finite and >= 0, got {float(m[bad][0])!r}")
     if bounds is None:  # one evaluation of the reference for the whole batch
-        q_min, q_max = default_bounds(eps_b, T, reference=reference)
+        q_min, q_max = default_bounds(_co_margin(co_margin, eps_b, B), T, reference=reference)
+    elif co_margin is not None:
+        raise ValueError("co_margin: give the CO box as bounds or as co_margin, not both")
     else:
         q_min, q_max = _check_bounds(bounds, B, n, algos, reference)
 
     N = int(round(T / dt))
     st = Static(
         n=n, N=N, dt_eff=T / N, substeps=substeps,
-        shared_kinematics=_same_kinematics(robot, estimate),
+        shared_kinematics=_same_kinematics(robot, estimate, B),
         diagonal_gains=all(np.array_equal(m, m * np.eye(n)) for m in mats),
         tie=True, dtype=dtype, chunk=min(SMALL_CHUNK if B <= SMALL_BATCH else CHUNK, N + 1),
-        robot=_Frozen(robot), estimate=_Frozen(estimate),
+        robot=_Frozen(robot_fixed), estimate=_Frozen(estimate_fixed),
         reference=reference, disturbance=disturbance,
+        placements=tuple(sorted({PLACEMENTS.index(x) for x in places})),
     )
     f = lambda x: jnp.asarray(x, dtype)
     p = Params(
@@ -232,9 +281,12 @@ def prepare(
         q_min=tuple(f(q_min[:, i]) for i in range(n)),
         q_max=tuple(f(q_max[:, i]) for i in range(n)),
         disturbance_scale=f(scale_b), guard=f(guard_b),
+        placement=jnp.asarray([PLACEMENTS.index(x) for x in places], jnp.int32),
+        robot={k: f(v) for k, v in robot_leaves.items()},
+        estimate={k: f(v) for k, v in estimate_leaves.items()},
     )
     return Batch(st=st, p=p, algorithms=tuple(algos), gains=Gains(*mats), eps=eps_b, mu=mu_b,
-                 q_min=q_min, q_max=q_max, disturbance_scale=scale_b)
+                 q_min=q_min, q_max=q_max, disturbance_scale=scale_b, placements=tuple(places))
 
 
 def _check_model(robot: Robot, estimate: Robot, algorithm, dtype: str):
@@ -269,6 +321,18 @@ def _per_run_values(B: int, eps, mu, disturbance_scale, divergence_guard) -> tup
     if bad.any():
         raise ValueError(f"disturbance_scale: must be finite and >= 0, got {float(scale_b[bad][0])!r}")
     return eps_b, mu_b, scale_b, guard_b
+
+
+def _co_margin(co_margin, eps_b, B: int) -> np.ndarray:
+    """The default CO box's margin over max_t |q_d| (docs/model.md#2-assumptions-where-the-paper-is-silent):
+    ``co_margin`` (B,), or each run's eps."""
+    if co_margin is None:
+        return eps_b
+    margin = _per_run(co_margin, B, "co_margin")
+    bad = ~(np.isfinite(margin) & (margin > 0))
+    if bad.any():
+        raise ValueError(f"co_margin: must be finite and > 0, got {float(margin[bad][0])!r}")
+    return margin
 
 
 def _check_bounds(bounds, B: int, n: int, algos, reference) -> tuple:

@@ -52,6 +52,17 @@ def compile_count() -> int:
     return _iteration._cache_size()
 
 
+def _excursions(h: np.ndarray, dt_eff: float) -> dict:
+    """Per-trial excursion histories (B, K, 6) as named arrays: how far [rad], how long
+    [s] and which joint (-1: never outside), for the hypercylinder and the box."""
+    out = {}
+    for r, region in enumerate(("cylinder", "box")):
+        out[f"{region}_excess"] = h[..., 3 * r]
+        out[f"{region}_time"] = h[..., 3 * r + 1] * dt_eff
+        out[f"{region}_joint"] = np.where(np.isnan(h[..., 3 * r + 2]), -1, h[..., 3 * r + 2]).astype(np.int64)
+    return out
+
+
 class LoopState(NamedTuple):
     """The host side of the iteration loop (B runs, K trials at most, n joints, N+1 samples).
 
@@ -70,6 +81,7 @@ class LoopState(NamedTuple):
     iterations: np.ndarray  # (B,) int, k of the last trial
     converged: np.ndarray  # (B,) bool
     diverged: np.ndarray  # (B,) bool
+    excursion: np.ndarray | None = None  # (B, K, 6): cylinder (excess, samples, joint), box (same)
     q_last: np.ndarray | None = None  # (B, N+1, n) with saved trajectories
     traj: np.ndarray | None = None  # (B, K, M, n) with saved trajectories
 
@@ -78,7 +90,7 @@ class LoopState(NamedTuple):
         """The shape of every array field (``q_last`` and ``traj`` only when M > 0)."""
         shapes = dict(u=(N + 1, B, n), active=(B,), stop_time=(B, K), cut=(B, K), stop_joint=(B, K),
                       max_abs_error=(B, K, n), error_norm_max=(B, K), iterations=(B,),
-                      converged=(B,), diverged=(B,))
+                      converged=(B,), diverged=(B,), excursion=(B, K, 6))
         if M:
             shapes.update(q_last=(B, N + 1, n), traj=(B, K, M, n))
         return shapes
@@ -92,6 +104,7 @@ class LoopState(NamedTuple):
             stop_joint=np.full((B, K), -1, np.int64), max_abs_error=np.full((B, K, n), np.nan),
             error_norm_max=np.full((B, K), np.nan), iterations=np.full((B,), -1, np.int64),
             converged=np.zeros((B,), bool), diverged=np.zeros((B,), bool),
+            excursion=np.full((B, K, 6), np.nan),
             q_last=np.zeros((B, N + 1, n)) if M else None,
             traj=np.full((B, K, M, n), np.nan) if M else None,
         )
@@ -125,6 +138,8 @@ class LoopState(NamedTuple):
         self.stop_joint[idx, k] = np.asarray(stats.stop_joint)[idx]
         self.max_abs_error[idx, k] = np.asarray(stats.max_abs_error).T[idx]
         self.error_norm_max[idx, k] = np.asarray(stats.error_norm_max)[idx]
+        self.excursion[idx, k] = np.stack([np.asarray(x, np.float64) for x in (*stats.cylinder, *stats.box)],
+                                          axis=-1)[idx]
         if q_k is not None:
             self.q_last[idx] = q_k[idx]
             self.traj[idx, k] = q_k[idx][:, traj_idx]
@@ -156,6 +171,8 @@ def run_ilc(
     devices: int | None = None,
     reference: Callable = paper_desired,
     disturbance: Callable = paper_disturbance,
+    disturbance_placement="torque",
+    co_margin=None,
     dtype: str = "float64",
 ) -> IlcResult:
     """Run a batch of ILC runs (BEA, CO or unconstrained) until each meets the goal.
@@ -174,8 +191,10 @@ def run_ilc(
       max_iterations: the most trials per run.
       eps: BEA radius, scalar or (B,).
       mu: accuracy goal on max_j |e_i(t_j)|, scalar or (B,).
-      bounds: CO box (Q_min, Q_max), each (n,) or (B, n); default max_t |q_d,i| + eps
-        for each run's eps (docs/model.md#2-assumptions-where-the-paper-is-silent).
+      bounds: CO box (Q_min, Q_max), each (n,) or (B, n); default max_t |q_d,i| + margin
+        with ``co_margin`` (default each run's eps;
+        docs/model.md#2-assumptions-where-the-paper-is-silent).
+      co_margin: the default box's margin, scalar or (B,); only without ``bounds``.
       disturbance_scale: factor >= 0 on eta of (3.7), scalar or (B,).
       T: trial duration [s].
       divergence_guard: a run whose |q_i| or |q'_i| exceeds this (or turns
@@ -194,6 +213,9 @@ def run_ilc(
         them for batches of at least ``jilc.engine.parallel.SHARD_BATCH`` runs.
       reference, disturbance: functions of time returning (q_d, q'_d, q''_d) and eta,
         each of shape (..., n).
+      disturbance_placement: where eta enters, "torque" (added to u), "acceleration"
+        (the torque A(q) eta) or "output" (the measured y = q + eta); one name or one
+        per run.
       dtype: "float64" (default) or "float32", the precision of the simulation and
         of u on device (results come back as float64 arrays).
 
@@ -206,7 +228,8 @@ def run_ilc(
                     disturbance_scale=disturbance_scale, T=T, divergence_guard=divergence_guard,
                     save_trajectories=save_trajectories, progress=progress, checkpoint=checkpoint,
                     resume_from=resume_from, devices=devices, reference=reference,
-                    disturbance=disturbance, dtype=dtype)
+                    disturbance=disturbance, disturbance_placement=disturbance_placement,
+                    co_margin=co_margin, dtype=dtype)
 
 
 def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories, progress,
@@ -269,6 +292,8 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
         converged=s.converged, diverged=s.diverged,
         stop_time=s.stop_time[:, :K_run], cut=s.cut[:, :K_run], stop_joint=s.stop_joint[:, :K_run],
         max_abs_error=s.max_abs_error[:, :K_run], error_norm_max=s.error_norm_max[:, :K_run],
+        excursion=_excursions(s.excursion[:, :K_run], st.dt_eff),
+        placement=tuple(batch.placements),
         u=u_final, q=q_last, t=np.arange(N + 1) * st.dt_eff,
         traj=None if s.traj is None else s.traj[:, :K_run],
         traj_t=None if traj_idx is None else traj_idx * st.dt_eff,

@@ -31,6 +31,7 @@ class IlcResult:
     stop_joint: np.ndarray  # (B, K) int, joint that cut the trial (0-based), -1 if none
     max_abs_error: np.ndarray  # (B, K, n) max_j |e_i(t_j)| over the measured samples
     error_norm_max: np.ndarray  # (B, K) max_j ||e(t_j)||_2 over the measured samples
+    excursion: dict  # per-trial (B, K) arrays {cylinder,box}_{excess [rad], time [s], joint (-1: none)}
     u: np.ndarray  # (B, N+1, n) feed-forward of each run's last trial
     q: np.ndarray  # (B, N+1, n) sampled positions of the last trial (frozen after j*)
     t: np.ndarray  # (N+1,) sample times
@@ -42,6 +43,7 @@ class IlcResult:
     q_min: np.ndarray  # (B, n)
     q_max: np.ndarray  # (B, n)
     disturbance_scale: np.ndarray  # (B,)
+    placement: tuple  # (B,) str, where each run's disturbance enters
     dt: float  # effective sample step T / N
     substeps: int
     wall_time: float  # seconds spent in run_ilc
@@ -59,6 +61,21 @@ class IlcResult:
     def final_max_abs_error(self) -> np.ndarray:
         """(B, n) max |e_i| of each run's last trial."""
         return self.max_abs_error[np.arange(self.batch), self.iterations]
+
+    def worst_excursion(self, region: str) -> dict:
+        """Each run's worst excursion over all its trials outside ``region`` ("cylinder":
+        ||e|| >= eps; "box": the CO box): ``excess`` [rad] (0: never outside), ``time``
+        [s] (the longest time outside in one trial), ``joint`` and ``trial`` of the
+        worst sample (-1: never outside)."""
+        excess = np.nan_to_num(self.excursion[f"{region}_excess"], nan=-np.inf)
+        joint = self.excursion[f"{region}_joint"]
+        trial = np.argmax(np.where(joint >= 0, excess, -np.inf), axis=1)
+        rows = np.arange(self.batch)
+        outside = (joint >= 0).any(axis=1)
+        return dict(excess=np.where(outside, excess[rows, trial], 0.0),
+                    time=np.nan_to_num(self.excursion[f"{region}_time"]).max(axis=1),
+                    joint=np.where(outside, joint[rows, trial], -1),
+                    trial=np.where(outside, trial, -1))
 
     def table(self, labels=None) -> list:
         """One dict per run with plain Python values (for printing or a DataFrame).

@@ -11,10 +11,17 @@ so cut trials end early. At sample j the scan body takes these named steps:
    dynamics evaluation and no trajectory is stored;
 2. :func:`check_constraint` on x_j: BEA hypercylinder, CO box, or none, and the
    divergence guard, returning cut / diverged / the joint that caused the cut;
-3. :func:`update_statistics`: error maxima over the measured samples 0..j*;
+3. :func:`update_statistics`: error maxima over the measured samples 0..j*, and
+   :func:`excursions`: how far, how long and where the run left the
+   eps-hypercylinder and the CO box (tracked for every algorithm);
 4. :func:`learning_update`: u_{k+1}(t_j) = u_k(t_j) + Ahat(q_j)[...] for j < j* (3.2);
 5. :func:`integrate`: ``substeps`` RK4 steps to t_{j+1} with u_k(t_j) held (ZOH);
    a run that is not alive keeps its state (frozen after j*).
+
+The constraints, the errors and the controller see the measured output y, which is
+q unless the disturbance is placed on the output (``Static.placements``). The
+robot's and the estimate's parameters are constants folded into the code, except
+the fields that differ between runs (model variants), which are array leaves.
 
 Every per-run array has the batch axis B last (q is a tuple of n arrays (B,)), so
 each dynamics evaluation is elementwise arithmetic over the batch that XLA fuses
@@ -31,10 +38,11 @@ import jax.numpy as jnp
 
 from ..model import _linalg as la
 from ..model import dynamics as dyn
-from .batch import BEA, CO, Params, Static
+from ..model.robot import Robot
+from .batch import ACCELERATION, BEA, CO, OUTPUT, TORQUE, Params, Static
 from .integrate import rk4_stages
 
-__all__ = ["Status", "Carry", "TrialStats", "make_trial", "UNROLL_SUBSTEPS"]
+__all__ = ["Status", "Carry", "Excursion", "TrialStats", "Models", "models", "make_trial", "UNROLL_SUBSTEPS"]
 
 # Substeps per sample written out in the trial's code; more run in a fori_loop, so
 # that compile time does not grow with their number (written out: 4.8 s at 4
@@ -51,6 +59,14 @@ class Status:
     FINISHED = 3  # not in this trial: its ILC run is over (frozen from sample 0)
 
 
+class Excursion(NamedTuple):
+    """How far a trial left a safe region: the worst sample so far (B runs)."""
+
+    excess: jax.Array  # (B,) largest distance outside [rad] (0 if never outside)
+    samples: jax.Array  # (B,) int32 measured samples outside
+    joint: jax.Array  # (B,) int32 joint of the worst sample (0-based), -1 if never outside
+
+
 class Carry(NamedTuple):
     """The scan carry of a trial (B runs, n joints)."""
 
@@ -58,10 +74,12 @@ class Carry(NamedTuple):
     qd: tuple  # n x (B,) sampled velocity q'_j [rad/s]
     max_abs: tuple  # n x (B,) max |e_i| over the measured samples so far
     norm_max: jax.Array  # (B,) max ||e||_2 over the measured samples so far
-    q_rec: tuple  # n x (B,) last measured position (what a trajectory records)
+    q_rec: tuple  # n x (B,) last measured output (what a trajectory records)
     status: jax.Array  # (B,) int32 Status code
     j_star: jax.Array  # (B,) int32 first violating sample, N + 1 if none
     stop_joint: jax.Array  # (B,) int32 joint that cut the trial (0-based), -1 if none
+    cylinder: Excursion  # outside the BEA hypercylinder ||e|| >= eps
+    box: Excursion  # outside the CO box
 
     @property
     def alive(self) -> jax.Array:
@@ -71,8 +89,11 @@ class Carry(NamedTuple):
         """(floats, ints): one array per dtype. The sample's tie writes the carry in one
         fusion and one concatenate per dtype puts it back (separate leaves cost one
         copy kernel each per sample)."""
-        floats = [*self.q, *self.qd, *self.max_abs, self.norm_max, *self.q_rec]
-        return jnp.stack(floats), jnp.stack([self.status, self.j_star, self.stop_joint])
+        floats = [*self.q, *self.qd, *self.max_abs, self.norm_max, *self.q_rec,
+                  self.cylinder.excess, self.box.excess]
+        ints = [self.status, self.j_star, self.stop_joint, self.cylinder.samples, self.cylinder.joint,
+                self.box.samples, self.box.joint]
+        return jnp.stack(floats), jnp.stack(ints)
 
     @classmethod
     def unpack(cls, packed, n: int) -> "Carry":
@@ -80,7 +101,8 @@ class Carry(NamedTuple):
         rows = [F[r] for r in range(F.shape[0])]
         return cls(q=tuple(rows[:n]), qd=tuple(rows[n:2 * n]), max_abs=tuple(rows[2 * n:3 * n]),
                    norm_max=rows[3 * n], q_rec=tuple(rows[3 * n + 1:4 * n + 1]),
-                   status=I[0], j_star=I[1], stop_joint=I[2])
+                   status=I[0], j_star=I[1], stop_joint=I[2],
+                   cylinder=Excursion(rows[4 * n + 1], I[3], I[4]), box=Excursion(rows[4 * n + 2], I[5], I[6]))
 
 
 class TrialStats(NamedTuple):
@@ -91,6 +113,25 @@ class TrialStats(NamedTuple):
     max_abs_error: jax.Array  # (n, B) max over measured samples of |e_i|
     error_norm_max: jax.Array  # (B,) max over measured samples of ||e||_2
     diverged: jax.Array  # (B,) bool
+    cylinder: Excursion  # worst excursion outside the eps-hypercylinder
+    box: Excursion  # worst excursion outside the CO box
+
+
+class Models(NamedTuple):
+    """The robot and the estimate a trial computes with."""
+
+    robot: Robot  # folded constants, and per-run fields of shape (B, ...) for model variants
+    estimate: Robot
+
+
+def models(st: Static, p: Params) -> Models:
+    """The models of the batch: the fields all runs share are constants that fold into
+    the code, the per-run ones come from ``p`` (batch axis moved back in front)."""
+    def resolve(frozen, leaves):
+        robot = frozen.robot
+        return robot._replace(**{f: jnp.moveaxis(v, -1, 0) for f, v in leaves.items()}) if leaves else robot
+
+    return Models(resolve(st.robot, p.robot), resolve(st.estimate, p.estimate))
 
 
 class Stage(NamedTuple):
@@ -98,11 +139,12 @@ class Stage(NamedTuple):
 
     qdd: list  # n x (B,) true acceleration
     Ahat: list | None  # n x n x (B,) estimated inertia matrix (when asked for)
-    e: list  # n x (B,) q_d - q
-    ed: list  # n x (B,) q'_d - q'
+    e: list  # n x (B,) q_d - y (y: the measured output, q unless the disturbance is an output one)
+    ed: list  # n x (B,) q'_d - y'
     qdd_d: list  # n x (B,) q''_d
     eta: list  # n x (B,) the scaled disturbance
     extra: object  # the caller's values materialised with the stage
+    ydd: list  # n x (B,) measured acceleration y'' (the learning update's q''_j)
 
 
 def _mat(M, x, diagonal: bool = False):
@@ -113,10 +155,37 @@ def _mat(M, x, diagonal: bool = False):
 
 
 def signals(st: Static, t) -> tuple:
-    """(q_d, q'_d, q''_d, eta) at time ``t``, each a list of n entries (3.3), (3.7)."""
+    """(q_d, q'_d, q''_d, eta) at time ``t``, each a list of n entries (3.3), (3.7); with
+    an output disturbance in the batch also eta' and eta'' (exact, by forward mode)."""
     q_d, qd_d, qdd_d = st.reference(t)
     eta = st.disturbance(t)
-    return tuple([x[..., i] for i in range(st.n)] for x in (q_d, qd_d, qdd_d, eta))
+    out = (q_d, qd_d, qdd_d, eta)
+    if OUTPUT in st.placements:
+        d1 = lambda s: jax.jvp(st.disturbance, (s,), (jnp.ones_like(s),))[1]
+        eta_d, eta_dd = jax.jvp(d1, (t,), (jnp.ones_like(t),))
+        out += (eta_d, eta_dd)
+    return tuple([x[..., i] for i in range(st.n)] for x in out)
+
+
+def _placed(st: Static, p: Params, code: int, x: list):
+    """The part of the scaled disturbance terms ``x`` that enters at ``code``; None if no
+    run of the batch places it there (then nothing is computed)."""
+    if code not in st.placements:
+        return None
+    if st.placements == (code,):
+        return x
+    return [jnp.where(p.placement == code, xi, 0.0) for xi in x]
+
+
+def measured(st: Static, p: Params, sig, q, qd) -> tuple:
+    """(y, y', y'' - q''): the measured output and its derivatives' offsets from the state
+    (an output disturbance adds scale eta(t) and its derivatives; otherwise y = q)."""
+    n = st.n
+    if OUTPUT not in st.placements:
+        return q, qd, None
+    scale = p.disturbance_scale
+    d, dd, ddd = (_placed(st, p, OUTPUT, [scale * x[i] for i in range(n)]) for x in (sig[3], sig[4], sig[5]))
+    return [q[i] + d[i] for i in range(n)], [qd[i] + dd[i] for i in range(n)], ddd
 
 
 def stage_signals(st: Static, t, substeps: int) -> list:
@@ -126,8 +195,9 @@ def stage_signals(st: Static, t, substeps: int) -> list:
     return la.tie(sig) if st.tie else sig
 
 
-def stage(st: Static, p: Params, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None) -> Stage:
-    """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(q).
+def stage(st: Static, p: Params, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None,
+          extra=None) -> Stage:
+    """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(y).
 
     ``sig`` holds the reference and disturbance at the stage time; ``eta`` optionally
     the scaled disturbance of that time, from an earlier stage.
@@ -138,22 +208,30 @@ def stage(st: Static, p: Params, u_j, sig, q, qd, keep_Ahat=False, eta=None, ext
     the learning update needs it, the scaled disturbance, and ``extra`` (values of
     the caller's that would otherwise be kernels of their own) are materialised.
     """
-    n, robot, estimate = st.n, st.robot.robot, st.estimate.robot
-    q_d, qd_d, qdd_d, eta_t = sig
+    n, robot, estimate = st.n, m.robot, m.estimate
+    q_d, qd_d, qdd_d, eta_t = sig[:4]
     if eta is None:
         eta = [p.disturbance_scale * eta_t[i] for i in range(n)]
+    y, yd, ydd_offset = measured(st, p, sig, q, qd)
     trig = [la.sincos(qi) for qi in q]
     chain = dyn.chain_kinematics(robot, q, trig)
-    chain_hat = chain if st.shared_kinematics else dyn.chain_kinematics(estimate, q, trig)
+    if y is not q:  # the controller knows the measured output only
+        chain_hat = dyn.chain_kinematics(estimate, y, [la.sincos(yi) for yi in y])
+    else:
+        chain_hat = chain if st.shared_kinematics else dyn.chain_kinematics(estimate, q, trig)
     A = dyn.mass_matrix_entries(robot, chain)
     Ahat = dyn.mass_matrix_entries(estimate, chain_hat)
-    e = [q_d[i] - q[i] for i in range(n)]
-    ed = [qd_d[i] - qd[i] for i in range(n)]
+    e = [q_d[i] - y[i] for i in range(n)]
+    ed = [qd_d[i] - yd[i] for i in range(n)]
     Kp_e, Kv_ed = _mat(p.Kp, e, st.diagonal_gains), _mat(p.Kv, ed, st.diagonal_gains)
     fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
     bias = dyn.rnea_entries(robot, chain, qd, None, gravity=True)
     fric = dyn.friction_entries(robot, qd)
-    rhs = [u_j[i] + fb[i] + eta[i] - bias[i] - fric[i] for i in range(n)]  # (2.1)
+    torque = _placed(st, p, TORQUE, eta)
+    if torque is None:
+        rhs = [u_j[i] + fb[i] - bias[i] - fric[i] for i in range(n)]  # (2.1)
+    else:
+        rhs = [u_j[i] + fb[i] + torque[i] - bias[i] - fric[i] for i in range(n)]
     Ahat_low = la.lower(Ahat) if keep_Ahat else None
     if not st.tie:
         qdd = la.spd_solve(A, rhs)
@@ -163,11 +241,15 @@ def stage(st: Static, p: Params, u_j, sig, q, qd, keep_Ahat=False, eta=None, ext
     else:  # Cholesky: n square roots and divisions, each materialised by a tie
         A_low, rhs, Ahat_low, eta, extra = la.tie((la.lower(A), rhs, Ahat_low, eta, extra))
         qdd = la.tie(la.spd_solve(la.symmetric(A_low), rhs))
+    acceleration = _placed(st, p, ACCELERATION, eta)  # torque A(q) eta: q'' gains eta itself
+    if acceleration is not None:
+        qdd = [qdd[i] + acceleration[i] for i in range(n)]
     Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
-    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra)
+    ydd = qdd if ydd_offset is None else [qdd[i] + ydd_offset[i] for i in range(n)]
+    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd)
 
 
-def rk4_substep(st: Static, p: Params, u_j, sig, q, qd, qdd=None):
+def rk4_substep(st: Static, p: Params, m: Models, u_j, sig, q, qd, qdd=None):
     """One RK4 step of h = dt / substeps of the closed loop (3.1) with u_k(t_j) held.
 
     ``sig`` are the signals at the step's start, middle and end; ``qdd`` the first
@@ -177,7 +259,7 @@ def rk4_substep(st: Static, p: Params, u_j, sig, q, qd, qdd=None):
     which = (0, 1, 1, 2)  # the signal of each stage time (RK4 nodes 0, 1/2, 1/2, 1)
 
     def field(i, y, eta):
-        out = stage(st, p, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None)
+        out = stage(st, p, m, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None)
         return (y[1], out.qdd), out.eta
 
     q, qd = rk4_stages(field, (list(q), list(qd)), st.dt_eff / st.substeps,
@@ -185,7 +267,7 @@ def rk4_substep(st: Static, p: Params, u_j, sig, q, qd, qdd=None):
     return list(q), list(qd)
 
 
-def integrate(st: Static, p: Params, u_j, sig, q, qd, qdd, t):
+def integrate(st: Static, p: Params, m: Models, u_j, sig, q, qd, qdd, t):
     """``substeps`` RK4 steps from t_j = ``t`` (ZOH of u_k(t_j)); ``qdd`` = q''_j.
 
     ``sig[m]`` are the signals at t_j + m h / 2 for the substeps written out: all of
@@ -194,32 +276,38 @@ def integrate(st: Static, p: Params, u_j, sig, q, qd, qdd, t):
     """
     if st.substeps <= UNROLL_SUBSTEPS:
         for s in range(st.substeps):
-            q, qd = rk4_substep(st, p, u_j, sig[2 * s: 2 * s + 3], q, qd, qdd if s == 0 else None)
+            q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, qdd if s == 0 else None)
         return q, qd
-    q, qd = rk4_substep(st, p, u_j, sig[:3], q, qd, qdd)
+    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd)
     h = st.dt_eff / st.substeps
 
     def substep(s, state):
         sig_s = stage_signals(st, t + s.astype(st.dtype) * h, 1)
-        q_s, qd_s = rk4_substep(st, p, u_j, sig_s, state[0], state[1])
+        q_s, qd_s = rk4_substep(st, p, m, u_j, sig_s, state[0], state[1])
         return tuple(q_s), tuple(qd_s)
 
     q, qd = jax.lax.fori_loop(1, st.substeps, substep, (tuple(q), tuple(qd)))
     return list(q), list(qd)
 
 
-def check_constraint(p: Params, c: Carry, x: Stage, norm_e, sample_alive):
+def box_excess(p: Params, y) -> list:
+    """Per joint, how far y_i is outside the CO box: max(y_i - Q_max,i, Q_min,i - y_i),
+    >= 0 exactly where y_i <= Q_min,i or y_i >= Q_max,i."""
+    return [jnp.maximum(y[i] - p.q_max[i], p.q_min[i] - y[i]) for i in range(len(y))]
+
+
+def check_constraint(p: Params, c: Carry, x: Stage, excess, norm_e, sample_alive):
     """The stop rules on the sampled state x_j (docs/model.md#4-one-trial).
 
-    Returns (cut, diverged, joint), each (B,): a finite state that violates the
-    run's constraint is a cut, whatever its size; a non-finite one, or one beyond
-    the guard without a cut, is a divergence. The stop joint: BEA the joint of
+    The constraints act on the measured output y (q unless the disturbance is an output
+    one): ``excess`` is :func:`box_excess` of y. Returns (cut, diverged, joint), each (B,): a finite state that
+    violates the run's constraint is a cut, whatever its size; a non-finite one, or one
+    beyond the guard without a cut, is a divergence. The stop joint: BEA the joint of
     largest |e_i|, CO the lowest-index joint outside its box.
     """
     n, q, qd = len(c.q), c.q, c.qd
-    abs_e = [jnp.abs(ei) for ei in x.e]
-    bea_cut = norm_e >= p.eps
-    outside = [(q[i] <= p.q_min[i]) | (q[i] >= p.q_max[i]) for i in range(n)]
+    bea_cut = norm_e - p.eps >= 0.0  # as the cylinder excursion measures it
+    outside = [excess[i] >= 0.0 for i in range(n)]
     co_cut = outside[0]
     for i in range(1, n):
         co_cut = co_cut | outside[i]
@@ -231,19 +319,44 @@ def check_constraint(p: Params, c: Carry, x: Stage, norm_e, sample_alive):
         within = within & (jnp.abs(q[i]) <= p.guard) & (jnp.abs(qd[i]) <= p.guard)
     cut = sample_alive & cut & finite
     diverged = sample_alive & ~cut & ~(finite & within)
-    # argmax by a where-chain: no stacking in the hot path; first index on ties
-    bea_joint, largest = jnp.zeros_like(c.j_star), abs_e[0]
-    for i in range(1, n):
-        bigger = abs_e[i] > largest
-        bea_joint = jnp.where(bigger, i, bea_joint)
-        largest = jnp.where(bigger, abs_e[i], largest)
-    co_joint = jnp.zeros_like(bea_joint)
+    co_joint = jnp.zeros_like(c.j_star)
     for i in reversed(range(n)):
         co_joint = jnp.where(outside[i], i, co_joint)
-    return cut, diverged, jnp.where(p.algorithm == BEA, bea_joint, co_joint)
+    return cut, diverged, jnp.where(p.algorithm == BEA, _argmax([jnp.abs(ei) for ei in x.e])[0], co_joint)
 
 
-def update_statistics(c: Carry, x: Stage, norm_e, measured) -> tuple:
+def _argmax(values) -> tuple:
+    """(index, value) of the largest of n (B,) arrays, by a where-chain (no stacking in
+    the hot path; the first index on ties)."""
+    index, largest = jnp.zeros(jnp.shape(values[0]), jnp.int32), values[0]
+    for i in range(1, len(values)):
+        bigger = values[i] > largest
+        index = jnp.where(bigger, i, index)
+        largest = jnp.where(bigger, values[i], largest)
+    return index, largest
+
+
+def update_excursion(ex: Excursion, excess, joint, measured) -> Excursion:
+    """The worst sample outside a safe region so far: ``excess`` >= 0 where outside
+    (docs/model.md#4-one-trial), with the joint that is furthest out."""
+    outside = measured & (excess >= 0.0)
+    worse = outside & ((excess > ex.excess) | (ex.joint < 0))
+    return Excursion(excess=jnp.where(worse, excess, ex.excess),
+                     samples=ex.samples + outside.astype(jnp.int32),
+                     joint=jnp.where(worse, joint, ex.joint))
+
+
+def excursions(p: Params, c: Carry, x: Stage, excess, norm_e, measured) -> tuple:
+    """(cylinder, box): the trial's worst excursions outside the eps-hypercylinder
+    (||e|| - eps) and outside the CO box (max_i of q_i - Q_max,i and Q_min,i - q_i),
+    updated with sample j; tracked for every run whatever its algorithm."""
+    cyl_joint, _ = _argmax([jnp.abs(ei) for ei in x.e])
+    box_joint, box = _argmax(excess)
+    return (update_excursion(c.cylinder, norm_e - p.eps, cyl_joint, measured),
+            update_excursion(c.box, box, box_joint, measured))
+
+
+def update_statistics(c: Carry, x: Stage, y, norm_e, measured) -> tuple:
     """Error maxima over the measured samples 0..j* (the violating sample is measured
     too, so a cut BEA trial reports ||e|| >= eps, as in the paper's Fig. 3).
 
@@ -253,7 +366,7 @@ def update_statistics(c: Carry, x: Stage, norm_e, measured) -> tuple:
     max_abs = tuple(jnp.where(measured, jnp.maximum(c.max_abs[i], jnp.abs(x.e[i])), c.max_abs[i])
                     for i in range(n))
     norm_max = jnp.where(measured, jnp.maximum(c.norm_max, norm_e), c.norm_max)
-    q_rec = tuple(jnp.where(measured, c.q[i], c.q_rec[i]) for i in range(n))
+    q_rec = tuple(jnp.where(measured, y[i], c.q_rec[i]) for i in range(n))
     return max_abs, norm_max, q_rec
 
 
@@ -263,7 +376,7 @@ def learning_update(st: Static, p: Params, u_j, x: Stage, learns) -> tuple:
     n = st.n
     Lv_ed = _mat(p.Lv, x.ed, st.diagonal_gains)
     Lp_e = _mat(p.Lp, x.e, st.diagonal_gains)
-    step = _mat(x.Ahat, [x.qdd_d[i] - x.qdd[i] + Lv_ed[i] + Lp_e[i] for i in range(n)])
+    step = _mat(x.Ahat, [x.qdd_d[i] - x.ydd[i] + Lv_ed[i] + Lp_e[i] for i in range(n)])
     return tuple(jnp.where(learns, u_j[i] + step[i], u_j[i]) for i in range(n))
 
 
@@ -273,7 +386,7 @@ def make_trial(st: Static):
 
     def initial_carry(active) -> Carry:
         B = active.shape[0]
-        q_d0, qd_d0, _, _ = signals(st, jnp.asarray(0.0, st.dtype))
+        q_d0, qd_d0 = signals(st, jnp.asarray(0.0, st.dtype))[:2]
         q0 = tuple(jnp.broadcast_to(q_d0[i], (B,)) for i in range(n))  # (3.4): x_k(0) = x_d(0)
         return Carry(
             q=q0, qd=tuple(jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)),
@@ -281,25 +394,35 @@ def make_trial(st: Static):
             norm_max=jnp.zeros((B,), st.dtype), q_rec=q0,
             status=jnp.where(active, Status.ALIVE, Status.FINISHED).astype(jnp.int32),
             j_star=jnp.full((B,), st.N + 1, jnp.int32), stop_joint=jnp.full((B,), -1, jnp.int32),
+            cylinder=no_excursion(B), box=no_excursion(B),
         )
 
-    def sample(p: Params, c: Carry, j, u_j, record: bool):
+    def no_excursion(B) -> Excursion:
+        return Excursion(jnp.zeros((B,), st.dtype), jnp.zeros((B,), jnp.int32), jnp.full((B,), -1, jnp.int32))
+
+    def sample(p: Params, m: Models, c: Carry, j, u_j, record: bool):
         """Sample j of every run: steps 1-5 of the module doc; returns (carry, outputs)."""
         t = j.astype(st.dtype) * st.dt_eff
         sig = stage_signals(st, t, min(st.substeps, UNROLL_SUBSTEPS))  # time-only, every stage
         alive = c.alive & (j <= st.N)  # samples past N only pad the last chunk
-        # ||e|| of the sampled state is materialised with the first stage (a square
+        y = measured(st, p, sig[0], list(c.q), list(c.qd))[0]
+        # ||e|| of the sampled output is materialised with the first stage (a square
         # root with several users would be a kernel of its own).
-        norm_e = jnp.sqrt(sum((sig[0][0][i] - c.q[i]) ** 2 for i in range(n)))
-        x = stage(st, p, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=True, extra=norm_e)
+        norm_e = jnp.sqrt(sum((sig[0][0][i] - y[i]) ** 2 for i in range(n)))
+        x = stage(st, p, m, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=True, extra=norm_e)
         norm_e = x.extra
 
-        cut, diverged, joint = check_constraint(p, c, x, norm_e, alive)
-        max_abs, norm_max, q_rec = update_statistics(c, x, norm_e, alive & ~diverged)
+        excess = box_excess(p, y)
+        cut, diverged, joint = check_constraint(p, c, x, excess, norm_e, alive)
+        sampled = alive & ~diverged  # the measured samples 0..j*
+        max_abs, norm_max, q_rec = update_statistics(c, x, y, norm_e, sampled)
+        # The excursions get a fusion of their own: inside the sample's tie below they
+        # made XLA materialise the position rows as 3 extra kernels (measured; 1 here).
+        cylinder, box = la.tie(excursions(p, c, x, excess, norm_e, sampled))
         stopped = cut | diverged
         learns = alive & ~stopped
         u_next = learning_update(st, p, u_j, x, learns)
-        q_new, qd_new = integrate(st, p, u_j, sig, list(c.q), list(c.qd), x.qdd, t)
+        q_new, qd_new = integrate(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t)
 
         status = jnp.where(cut, Status.CUT, jnp.where(diverged, Status.DIVERGED, c.status))
         c = Carry(
@@ -307,6 +430,7 @@ def make_trial(st: Static):
             qd=tuple(jnp.where(learns, qd_new[i], c.qd[i]) for i in range(n)),
             max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status.astype(jnp.int32),
             j_star=jnp.where(stopped, j, c.j_star), stop_joint=jnp.where(cut, joint, c.stop_joint),
+            cylinder=cylinder, box=box,
         )
         out = (u_next, q_rec if record else None)
         if st.tie:  # everything the sample emits, in one fusion
@@ -324,10 +448,11 @@ def make_trial(st: Static):
           active: (B,) bool; inactive runs are FINISHED from sample 0.
         """
         C = st.chunk
+        m = models(st, p)
 
         def body(packed, xs):
             j, u_j = xs
-            c, out = sample(p, Carry.unpack(packed, n), j, list(u_j), record)
+            c, out = sample(p, m, Carry.unpack(packed, n), j, list(u_j), record)
             return c.pack(), out
 
         def more(state):
@@ -356,7 +481,8 @@ def make_trial(st: Static):
             rows = jnp.arange(st.samples)[:, None]
             q_traj = tuple(jnp.where(rows >= k_end * C, c.q_rec[i], q_traj[i]) for i in range(n))
         stats = TrialStats(j_star=c.j_star, stop_joint=c.stop_joint, max_abs_error=jnp.stack(c.max_abs),
-                           error_norm_max=c.norm_max, diverged=c.status == Status.DIVERGED)
+                           error_norm_max=c.norm_max, diverged=c.status == Status.DIVERGED,
+                           cylinder=c.cylinder, box=c.box)
         return (u_next if learn else u), stats, q_traj
 
     return trial

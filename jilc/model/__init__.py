@@ -16,3 +16,11 @@ from .robot import cylinder_inertia as cylinder_inertia
 from .robot import paper_estimate as paper_estimate
 from .robot import paper_robot as paper_robot
 from .robot import validate_robot as validate_robot
+from .calibrated import CALIBRATED as CALIBRATED
+from .calibrated import FIRST_GUESS as FIRST_GUESS
+from .calibrated import calibrated_model as calibrated_model
+from .robot import stack_robots as stack_robots
+from .robot import take_robot as take_robot
+from .variants import rho_on_grid as rho_on_grid
+from .variants import scale_to_rho as scale_to_rho
+from .variants import with_link_errors as with_link_errors

@@ -17,6 +17,10 @@ __all__ = [
     "paper_robot",
     "paper_estimate",
     "validate_robot",
+    "stack_robots",
+    "take_robot",
+    "robot_batch_size",
+    "FIELD_NDIM",
     "PAPER_AXES",
     "PAPER_LINKS",
     "PAPER_MASSES",
@@ -83,14 +87,16 @@ def cylinder_inertia(mass, link, radius) -> np.ndarray:
 
 
 def _chain(axes, links, masses, radius, gravity, viscous, coulomb, name) -> Robot:
-    if not (np.isfinite(radius) and radius > 0):
-        raise ValueError(f"{name}.radius: must be a finite number > 0, got {radius}")
     axes = np.asarray(axes, dtype=np.float64)
     links = np.asarray(links, dtype=np.float64)
     masses = np.asarray(masses, dtype=np.float64)
     n = masses.shape[0]
+    r = np.asarray(radius, dtype=np.float64)
+    if r.shape not in ((), (n,)) or not (np.all(np.isfinite(r)) and np.all(r > 0)):
+        raise ValueError(f"{name}.radius: must be a finite number > 0 (or one per link), got {r.tolist()}")
+    r = np.broadcast_to(r, (n,))
     inertias = np.stack(
-        [cylinder_inertia(masses[i], links[i], radius) for i in range(n)]
+        [cylinder_inertia(masses[i], links[i], float(r[i])) for i in range(n)]
     )
     return Robot(
         axes=axes,
@@ -105,7 +111,7 @@ def _chain(axes, links, masses, radius, gravity, viscous, coulomb, name) -> Robo
 
 
 def paper_robot(
-    radius: float = DEFAULT_RADIUS,
+    radius: float | Sequence[float] = DEFAULT_RADIUS,
     *,
     masses: Sequence[float] = PAPER_MASSES,
     gravity: Sequence[float] = (0.0, 0.0, -9.81),
@@ -115,8 +121,8 @@ def paper_robot(
     """The paper's 3-DOF arm (Table 1) with homogeneous cylindrical links.
 
     Args:
-      radius: link radius r > 0 [m] (the paper gives none, docs/model.md#2-assumptions-where-the-paper-is-silent; r = 0 makes A(q)
-        singular).
+      radius: link radius r > 0 [m], one for every link or (3,) (the paper gives none,
+        docs/model.md#2-assumptions-where-the-paper-is-silent; r = 0 makes A(q) singular).
       masses: (3,) link masses [kg].
       gravity: (3,) gravity vector [m/s^2].
       viscous, coulomb: friction coefficients, scalar or (3,).
@@ -129,76 +135,108 @@ def paper_robot(
 
 
 def paper_estimate(
-    radius: float = DEFAULT_RADIUS,
+    radius: float | Sequence[float] = DEFAULT_RADIUS,
     mass_scale: Sequence[float] = DEFAULT_ESTIMATE_MASS_SCALE,
+    com_scale: float | Sequence[float] = 1.0,
+    inertia_scale: float | Sequence[float] | None = None,
     **kwargs,
 ) -> Robot:
     """The estimated arm whose inertia matrix is Ahat(q) (docs/model.md#7-the-estimate-and-the-convergence-factor-rho).
 
-    Same geometry as :func:`paper_robot`; link i's mass, and with it its inertia,
-    is the paper's mass times ``mass_scale[i]``.
+    The geometry of :func:`paper_robot` with link radius ``radius``, and per-link
+    errors: link i's mass is the paper's times ``mass_scale[i]``, its centre of mass
+    (from joint i) x ``com_scale[i]``, and its inertia about the COM x
+    ``inertia_scale[i]``; ``inertia_scale=None`` scales the inertia with the mass
+    (the cylinder of the estimated mass).
     """
     masses = np.asarray(PAPER_MASSES) * np.asarray(mass_scale, dtype=np.float64)
-    robot = _chain(
-        PAPER_AXES,
-        PAPER_LINKS,
-        masses,
-        radius,
-        kwargs.pop("gravity", (0.0, 0.0, -9.81)),
-        kwargs.pop("viscous", 0.0),
-        kwargs.pop("coulomb", 0.0),
-        "estimate",
-    )
+    common = (kwargs.pop("gravity", (0.0, 0.0, -9.81)), kwargs.pop("viscous", 0.0), kwargs.pop("coulomb", 0.0))
     if kwargs:
         raise TypeError(f"paper_estimate: unknown argument(s) {sorted(kwargs)}")
+    robot = _chain(PAPER_AXES, PAPER_LINKS, masses, radius, *common, "estimate")
+    com = np.asarray(com_scale, dtype=np.float64)
+    if np.any(com != 1.0):
+        robot = robot._replace(coms=robot.coms * np.broadcast_to(com, masses.shape)[:, None])
+    if inertia_scale is not None:
+        base = _chain(PAPER_AXES, PAPER_LINKS, PAPER_MASSES, radius, *common, "estimate").inertias
+        scale = np.broadcast_to(np.asarray(inertia_scale, dtype=np.float64), masses.shape)
+        robot = robot._replace(inertias=base * scale[:, None, None])
     validate_robot(robot, name="estimate")
     return robot
+
+
+# Dimensions of each field of one robot; a batch of robots (model variants) puts one
+# leading axis B in front of every field that differs between its runs.
+FIELD_NDIM = dict(axes=2, links=2, masses=1, coms=2, inertias=3, gravity=1, viscous=1, coulomb=1)
+
+
+def robot_batch_size(robot: Robot) -> int:
+    """B of a batch of robots (the leading axis of its batched fields), 1 for one robot."""
+    sizes = {np.shape(getattr(robot, f))[0] for f, d in FIELD_NDIM.items() if np.ndim(getattr(robot, f)) == d + 1}
+    if len(sizes) > 1:
+        raise ValueError(f"robot: batched fields of different lengths {sorted(sizes)}")
+    return sizes.pop() if sizes else 1
+
+
+def stack_robots(robots) -> Robot:
+    """One batched :class:`Robot` from a sequence of robots of the same n: every field
+    gets a leading axis B (model variants of one batch)."""
+    robots = list(robots)
+    if not robots:
+        raise ValueError("stack_robots: need at least one robot")
+    return Robot(*[np.stack([np.asarray(getattr(r, f), dtype=np.float64) for r in robots])
+                   for f in Robot._fields])
+
+
+def take_robot(robot: Robot, b: int) -> Robot:
+    """Run b's robot of a batched :class:`Robot` (unbatched fields are shared)."""
+    return Robot(*[np.asarray(getattr(robot, f))[b] if np.ndim(getattr(robot, f)) == d + 1
+                   else np.asarray(getattr(robot, f)) for f, d in FIELD_NDIM.items()])
 
 
 def validate_robot(robot: Robot, name: str = "robot") -> None:
     """Raise ``ValueError`` with a one-line message naming the bad field.
 
-    Checks shapes, finiteness, unit-able axes, positive masses and positive-definite
-    inertias.
+    Checks shapes, finiteness, unit axes, positive masses, symmetric positive-definite
+    inertias and non-negative friction. A batch of robots (fields with a leading axis
+    B) is checked run by run; the message then names the run, ``robot[b].masses[i]``.
     """
+    B = robot_batch_size(robot)
+    batched = any(np.ndim(getattr(robot, f)) == d + 1 for f, d in FIELD_NDIM.items())
     masses = np.asarray(robot.masses)
-    if masses.ndim != 1:
-        raise ValueError(f"{name}.masses: expected shape (n,), got {masses.shape}")
-    n = masses.shape[0]
-    shapes = {
-        "axes": (n, 3),
-        "links": (n, 3),
-        "masses": (n,),
-        "coms": (n, 3),
-        "inertias": (n, 3, 3),
-        "gravity": (3,),
-        "viscous": (n,),
-        "coulomb": (n,),
-    }
+    if masses.ndim not in (1, 2):
+        raise ValueError(f"{name}.masses: expected shape (n,) or (B, n), got {masses.shape}")
+    n = masses.shape[-1]
+    shapes = dict(axes=(n, 3), links=(n, 3), masses=(n,), coms=(n, 3), inertias=(n, 3, 3),
+                  gravity=(3,), viscous=(n,), coulomb=(n,))
+    fields = {}
     for field, shape in shapes.items():
-        value = np.asarray(getattr(robot, field))
-        if value.shape != shape:
-            raise ValueError(f"{name}.{field}: expected shape {shape}, got {value.shape}")
-        if not np.all(np.isfinite(value)):
-            raise ValueError(f"{name}.{field}: non-finite value {value.tolist()}")
-    norms = np.linalg.norm(np.asarray(robot.axes), axis=-1)
-    for i, norm in enumerate(norms):
-        if abs(norm - 1.0) > 1e-9:
-            raise ValueError(
-                f"{name}.axes[{i}]: must be a unit vector, got norm {norm:.6g}"
-            )
-    for i, m in enumerate(masses):
-        if not m > 0:
-            raise ValueError(f"{name}.masses[{i}]: must be > 0, got {m}")
-    for i, inertia in enumerate(np.asarray(robot.inertias)):
-        if not np.allclose(inertia, inertia.T, rtol=0, atol=1e-12 * max(1.0, np.abs(inertia).max())):
-            raise ValueError(f"{name}.inertias[{i}]: not symmetric: {inertia.tolist()}")
-        eig = np.linalg.eigvalsh(inertia)
-        if not eig.min() > 0:
-            raise ValueError(
-                f"{name}.inertias[{i}]: not positive definite (eigenvalues {eig.tolist()})"
-            )
+        value = np.asarray(getattr(robot, field), dtype=np.float64)
+        if value.shape not in (shape, (B,) + shape):
+            raise ValueError(f"{name}.{field}: expected shape {shape}" + (f" or {(B,) + shape}" if batched else "")
+                             + f", got {value.shape}")
+        fields[field] = np.broadcast_to(value, (B,) + shape)
+    label = (lambda b: f"{name}[{b}]") if batched else (lambda b: name)
+
+    def first(bad, what):
+        """Raise for the first (run, index...) where ``bad``; ``what(b, *index)`` words it."""
+        if np.any(bad):
+            b, *idx = (int(k) for k in np.argwhere(bad)[0])
+            raise ValueError(f"{label(b)}{what(b, *idx)}")
+
+    for field, value in fields.items():
+        first(~np.isfinite(value).reshape(B, -1).all(axis=1),
+              lambda b, field=field: f".{field}: non-finite value {fields[field][b].tolist()}")
+    norms = np.linalg.norm(fields["axes"], axis=-1)
+    first(np.abs(norms - 1.0) > 1e-9, lambda b, i: f".axes[{i}]: must be a unit vector, got norm {norms[b, i]:.6g}")
+    m = fields["masses"]
+    first(~(m > 0), lambda b, i: f".masses[{i}]: must be > 0, got {m[b, i]}")
+    inertia = fields["inertias"]
+    scale = np.maximum(1.0, np.abs(inertia).max(axis=(-2, -1)))
+    asym = np.abs(inertia - np.swapaxes(inertia, -1, -2)).max(axis=(-2, -1)) > 1e-12 * scale
+    first(asym, lambda b, i: f".inertias[{i}]: not symmetric: {inertia[b, i].tolist()}")
+    eig = np.linalg.eigvalsh(inertia)
+    first(~(eig.min(axis=-1) > 0),
+          lambda b, i: f".inertias[{i}]: not positive definite (eigenvalues {eig[b, i].tolist()})")
     for field in ("viscous", "coulomb"):
-        value = np.asarray(getattr(robot, field))
-        if np.any(value < 0):
-            raise ValueError(f"{name}.{field}: must be >= 0, got {value.tolist()}")
+        first(fields[field] < 0, lambda b, i, field=field: f".{field}: must be >= 0, got {fields[field][b].tolist()}")

@@ -75,6 +75,7 @@ from .diagnostics import (  # noqa: F401
     _ticks,
     grid_matrix,
     plot_grid_heatmap,
+    plot_excursions,
     plot_iterations_summary,
     plot_stop_joints,
 )
@@ -94,6 +95,7 @@ __all__ = [
     "plot_stop_joints",
     "plot_grid_heatmap",
     "plot_iterations_summary",
+    "plot_excursions",
     "plot_all",
     "BIG_BATCH",
     "PER_RUN_TRAJECTORIES",
@@ -106,7 +108,8 @@ def plot_all(h, outdir) -> list:
     Files: ``final_tracking.png`` (Fig. 2), ``error_norm.png`` (Figs. 3, 5, 6),
     ``trajectories_<b>.png`` for every run b when B <= PER_RUN_TRAJECTORIES,
     otherwise ``trajectories.png`` for run 0 only (Fig. 4 left; needs ``traj``),
-    ``iteration_duration.png`` (Fig. 4 right, 7), ``stop_joints.png`` and, when
+    ``iteration_duration.png`` (Fig. 4 right, 7), ``stop_joints.png``,
+    ``excursions.png`` (the worst excursions outside the safe regions) and, when
     grid keys are present, ``grid_iterations.png``. For B > BIG_BATCH the per-run
     and per-gain-set figures would be unreadable: only ``grid_iterations.png`` (if
     a grid) and the aggregate ``iterations_summary.png`` are written.
@@ -123,7 +126,8 @@ def plot_all(h, outdir) -> list:
         else:
             jobs.append((plot_trajectories, "trajectories.png", {"run": 0}))
         jobs += [(plot_iteration_duration, "iteration_duration.png", {}),
-                 (plot_stop_joints, "stop_joints.png", {})]
+                 (plot_stop_joints, "stop_joints.png", {}),
+                 (plot_excursions, "excursions.png", {})]
     else:
         jobs.append((plot_iterations_summary, "iterations_summary.png", {}))
     jobs.append((plot_grid_heatmap, "grid_iterations.png", {}))

@@ -30,6 +30,7 @@ from ._common import (
     _run_labels,
     _save,
     _scalar_str,
+    _strings,
     _trials,
 )
 
@@ -38,6 +39,7 @@ __all__ = [
     "grid_matrix",
     "plot_grid_heatmap",
     "plot_iterations_summary",
+    "plot_excursions",
 ]
 
 _MAX_TICKS = 8          # grid heat map: at most this many labelled ticks per axis
@@ -244,4 +246,27 @@ def plot_iterations_summary(h, path):
     ax.set_title(f"Iterations to the goal, {B} runs")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize="small")
+    return _save(fig, path)
+
+
+def plot_excursions(h, path):
+    """Worst excursion of each run outside the eps-hypercylinder and the CO box over all
+    its trials (histories arrays of a run directory): how far and how long. Returns
+    None without the excursion arrays."""
+    if not _has(h, "cylinder_excess", "box_excess"):
+        return None
+    labels = [f"{a} {g}" for a, g in zip(_strings(h, "algorithm", _batch(h)), _strings(h, "gain_set", _batch(h)))]
+    fig = _new_figure(max(6.0, 0.6 * len(labels) + 2), 5.0)
+    for k, (region, title) in enumerate((("cylinder", "outside ||e|| < eps"), ("box", "outside the CO box"))):
+        ax = fig.add_subplot(2, 1, k + 1)
+        excess = np.nan_to_num(np.asarray(_get(h, f"{region}_excess"), dtype=float), nan=0.0).max(axis=1)
+        time = np.nan_to_num(np.asarray(_get(h, f"{region}_time"), dtype=float), nan=0.0).max(axis=1)
+        x = np.arange(len(labels))
+        ax.bar(x - 0.2, excess, 0.4, label="how far [rad]")
+        ax2 = ax.twinx()
+        ax2.bar(x + 0.2, time, 0.4, color="tab:red", alpha=0.6, label="how long [s]")
+        ax.set_xticks(x, labels, rotation=30, fontsize=7)
+        ax.set_ylabel("how far [rad]")
+        ax2.set_ylabel("how long [s]")
+        ax.set_title(f"worst excursion {title}")
     return _save(fig, path)

@@ -56,8 +56,13 @@ def run_records(result, gain_sets=None) -> list:
     Returns:
       B dicts: algorithm, gain_set, gains, converged, diverged, iterations,
       paper_iterations, cut_trials, stop_times, stop_joints, max_error_norm,
-      final_max_abs_error (n), eps, mu, disturbance_scale. Non-finite numbers are None.
+      final_max_abs_error (n), eps, mu, disturbance_scale, disturbance_placement,
+      and the worst excursions over all trials outside the eps-hypercylinder and the
+      CO box (``cylinder_excursion``, ``box_excursion``: how far [rad], how long [s],
+      which joint (0-based, None if never outside), in which trial). Non-finite
+      numbers are None.
     """
+    worst = {region: result.worst_excursion(region) for region in ("cylinder", "box")}
     labels = [paper_gain_set(result.gains, b) for b in range(result.batch)] if gain_sets is None \
         else list(gain_sets)
     runs = []
@@ -79,13 +84,19 @@ def run_records(result, gain_sets=None) -> list:
             "eps": float(result.eps[b]),
             "mu": float(result.mu[b]),
             "disturbance_scale": float(result.disturbance_scale[b]),
+            "disturbance_placement": result.placement[b],
+            **{f"{region}_excursion": {
+                "excess": float(w["excess"][b]), "time": float(w["time"][b]),
+                "joint": int(w["joint"][b]) if w["joint"][b] >= 0 else None,
+                "trial": int(w["trial"][b]) if w["trial"][b] >= 0 else None} for region, w in worst.items()},
         })
     return runs
 
 
 def table_rows(records) -> list:
     """Records -> flat rows: run, algorithm, gain_set, converged, diverged, iterations,
-    paper_iterations, cut_trials, final_e1 .. final_e{n}, eps, mu, disturbance_scale."""
+    paper_iterations, cut_trials, final_e1 .. final_e{n}, eps, mu, disturbance_scale,
+    then {cylinder,box}_{excess,time,joint} (joints 1-based, empty if never outside)."""
     rows = []
     for i, r in enumerate(records):
         row = {"run": i}
@@ -93,6 +104,11 @@ def table_rows(records) -> list:
                                          "paper_iterations", "cut_trials")})
         row.update({f"final_e{j + 1}": e for j, e in enumerate(r["final_max_abs_error"])})
         row.update({k: r.get(k) for k in ("eps", "mu", "disturbance_scale")})
+        for region in ("cylinder", "box"):
+            ex = r.get(f"{region}_excursion")
+            if ex is not None:
+                row.update({f"{region}_excess": ex["excess"], f"{region}_time": ex["time"],
+                            f"{region}_joint": None if ex["joint"] is None else ex["joint"] + 1})
         rows.append(row)
     return rows
 

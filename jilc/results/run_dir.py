@@ -39,6 +39,7 @@ def histories(result, gain_sets, *, reference: Callable = paper_desired, extra: 
         T=np.asarray(result.t[-1]), t=result.t, q_d=q_d,
         q=result.q, u=result.u,
         Kp=result.gains.Kp, Kv=result.gains.Kv, Lp=result.gains.Lp, Lv=result.gains.Lv,
+        placement=np.asarray(result.placement), **result.excursion,
     )
     if result.traj is not None:
         h["traj"], h["traj_t"] = result.traj, result.traj_t
