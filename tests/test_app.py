@@ -23,7 +23,8 @@ import jilc.plots
 from jilc.app import CONFIG_DIR, ROOT, SWEEPS_DIR, ConfigError, build_experiment, format_table, run_job
 from jilc.app.schema import typed_config
 from jilc.engine.gains import PAPER_GAINS
-from jilc.model.robot import DEFAULT_ESTIMATE_MASS_SCALE, PAPER_MASSES
+from jilc.model.calibrated import CALIBRATED, FIRST_GUESS
+from jilc.model.robot import PAPER_MASSES
 from jilc.results import atomic_write_text, load, run_records, save_run, table_rows
 
 COARSE = ["sim.dt=0.05", "ilc.max_iterations=3", "output.progress=false", "output.rho=false"]
@@ -74,13 +75,18 @@ def test_defaults_are_pythons_and_no_yaml_restates_one():
     run_defaults = {k: p.default for k, p in inspect.signature(jilc.run_ilc).parameters.items()}
     for key, arg in [("sim.dt", "dt"), ("sim.substeps", "substeps"), ("sim.T", "T"), ("sim.dtype", "dtype"),
                      ("ilc.eps", "eps"), ("ilc.mu", "mu"), ("ilc.max_iterations", "max_iterations"),
-                     ("ilc.bounds", "bounds"), ("ilc.divergence_guard", "divergence_guard"),
-                     ("disturbance.scale", "disturbance_scale")]:
+                     ("ilc.bounds", "bounds"), ("ilc.divergence_guard", "divergence_guard")]:
         assert _get(cfg, key) == run_defaults[arg], key
+    # the model's unknowns: the calibrated variant (jilc.model.calibrated)
+    for key, name in [("robot.radius", "radius"), ("estimate.radius", "radius"),
+                      ("disturbance.scale", "disturbance_scale"), ("disturbance.placement", "disturbance_placement"),
+                      ("ilc.co_margin", "co_margin")]:
+        assert _get(cfg, key) == CALIBRATED[name], key
+    for name in ("mass_scale", "com_scale", "inertia_scale"):
+        assert cfg["estimate"][name] == list(CALIBRATED[name]), name
     assert cfg["gains"]["sets"] == {s: {f: list(v) for f, v in g.items()} for s, g in PAPER_GAINS.items()}
     assert cfg["gain_sets"] == list(PAPER_GAINS) and cfg["algorithms"] == ["bea", "co"]
     assert cfg["robot"]["masses"] == list(PAPER_MASSES)
-    assert cfg["estimate"]["mass_scale"] == list(DEFAULT_ESTIMATE_MASS_SCALE)
     assert cfg == typed_config({}) == _compose(["+experiment=paper"])
     exp = build_experiment(cfg)
     assert exp.algorithms == ("bea", "co") * 3 and exp.gain_sets == ("set1", "set1", "set2", "set2", "set3", "set3")
@@ -103,11 +109,23 @@ def test_estimate_exact_gives_ahat_equal_a():
         for f, a, b in zip(jilc.Robot._fields, exp.robot, exp.estimate):
             np.testing.assert_array_equal(a, b, err_msg=f)
     paper = build_experiment(_compose())
-    np.testing.assert_allclose(paper.estimate.masses, 1.9282 * paper.robot.masses, rtol=1e-15)
+    np.testing.assert_allclose(paper.estimate.masses, np.asarray(CALIBRATED["mass_scale"]) * paper.robot.masses,
+                               rtol=1e-15)
+
+
+def test_first_guess_preset_is_the_python_functions_default_model():
+    exp = build_experiment(_compose(["+experiment=first_guess"]))
+    for f, a, b in zip(jilc.Robot._fields, exp.robot, jilc.paper_robot(FIRST_GUESS["radius"])):
+        np.testing.assert_array_equal(a, b, err_msg=f)
+    for f, a, b in zip(jilc.Robot._fields, exp.estimate, jilc.paper_estimate()):
+        np.testing.assert_array_equal(a, b, err_msg=f)
+    run_defaults = {k: p.default for k, p in inspect.signature(jilc.run_ilc).parameters.items()}
+    for arg in ("co_margin", "disturbance_placement", "disturbance_scale"):
+        assert exp.kwargs[arg] == run_defaults[arg] == FIRST_GUESS[arg], arg
 
 
 def test_disturbance_off_and_algorithm_all_take_effect():
-    assert build_experiment(_compose()).kwargs["disturbance_scale"] == 1.0
+    assert build_experiment(_compose()).kwargs["disturbance_scale"] == CALIBRATED["disturbance_scale"]
     assert build_experiment(_compose(["disturbance=off"])).kwargs["disturbance_scale"] == 0.0
     exp = build_experiment(_compose(["algorithm=all"]))
     assert exp.algorithms == ("bea", "co", "ilc") * 3
@@ -152,6 +170,8 @@ def test_every_sweep_preset_sweeps_what_it_says(preset):
 def _run(e, **kw):
     """run_ilc on the default experiment's batch with some arguments replaced."""
     args = {**e.kwargs, **kw}
+    if args.get("bounds") is not None:  # a given box replaces the default box's margin
+        args["co_margin"] = None
     return jilc.run_ilc(e.robot, e.estimate, args.pop("gains", e.gains), args.pop("algorithm", list(e.algorithms)),
                         **args)
 
@@ -349,6 +369,10 @@ def _synthetic_result(n=4, B=2, K=3):
         stop_time=f((B, K), 1.0), cut=np.array([[True, False, False], [True, True, False]]),
         stop_joint=f((B, K), -1), max_abs_error=np.arange(B * K * n, dtype=float).reshape(B, K, n),
         error_norm_max=f((B, K), 0.1), u=np.zeros((B, 5, n)), q=np.zeros((B, 5, n)), t=np.linspace(0, 1, 5),
+        excursion={"cylinder_excess": f((B, K), 0.5), "cylinder_time": f((B, K), 0.25),
+                   "cylinder_joint": np.array([[0, 2, -1], [-1, -1, -1]]), "box_excess": f((B, K), 0.0),
+                   "box_time": f((B, K), 0.0), "box_joint": f((B, K), -1).astype(int)},
+        placement=("torque", "acceleration"),
         traj=None, traj_t=None, gains=gains, eps=f(B, 0.3), mu=f(B, 0.005), q_min=-np.ones((B, n)),
         q_max=np.ones((B, n)), disturbance_scale=f(B, 1.0), dt=0.25, substeps=1, wall_time=0.0)
 
@@ -357,7 +381,11 @@ def test_one_row_schema_for_any_joint_count():
     rows = _synthetic_result(n=4).table()
     assert list(rows[0]) == ["run", "algorithm", "gain_set", "converged", "diverged", "iterations",
                              "paper_iterations", "cut_trials", "final_e1", "final_e2", "final_e3", "final_e4",
-                             "eps", "mu", "disturbance_scale"]
+                             "eps", "mu", "disturbance_scale", "cylinder_excess", "cylinder_time",
+                             "cylinder_joint", "box_excess", "box_time", "box_joint"]
+    # the worst excursion: trial 0 (first of the largest), joint 1 (1-based); never outside: empty
+    assert [rows[0]["cylinder_joint"], rows[1]["cylinder_joint"], rows[0]["box_joint"]] == [1, None, None]
+    assert rows[0]["cylinder_excess"] == 0.5 and rows[1]["cylinder_excess"] == 0.0
     assert [r["final_e4"] for r in rows] == [11.0, 19.0] and [r["cut_trials"] for r in rows] == [1, 2]
     assert rows[0]["gain_set"] == "custom" and rows[0]["paper_iterations"] is None
     assert format_table(run_records(_synthetic_result(n=4))).splitlines()[2].endswith(

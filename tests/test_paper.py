@@ -114,3 +114,35 @@ def test_bea_error_norm_is_capped_at_eps(paper):
     assert (bea[cut] >= 0.3).all() and (bea[cut] < 0.31).all()
     co_cut = paper.cut[1::2]
     assert (paper.error_norm_max[1::2][co_cut] > 0.3).any()  # CO allows larger deviations
+
+
+# --- the calibrated model (the main job's default, jilc.model.calibrated) ------------------
+
+
+@pytest.fixture(scope="module")
+def calibrated():
+    robot, estimate, kw = jilc.calibrated_model()
+    gains = jilc.stack_gains([jilc.paper_gains(s) for s in SETS for _ in range(2)])
+    return jilc.run_ilc(robot, estimate, gains, ["bea", "co"] * 3, dt=1e-3, **kw), robot, estimate
+
+
+def test_calibrated_model_counts_are_within_two_of_the_papers(calibrated):
+    res, robot, estimate = calibrated
+    assert res.iterations.tolist() == [17, 13, 18, 16, 13, 8]  # README "Reproducing the paper"
+    assert res.cut_trials.tolist() == [11, 2, 6, 0, 8, 1]
+    paper = np.array([19, 13, 20, 16, 13, 9])  # docs/model.md#8-the-papers-reported-results
+    assert np.abs(res.iterations - paper).max() <= 2 and np.abs(res.iterations - paper).sum() == 5
+    assert abs(jilc.contraction_factor(robot, estimate) - 0.9282) < 5e-4  # the paper's rho
+
+
+def test_calibrated_model_holds_claims_1_to_4_but_not_5(calibrated):
+    res = calibrated[0]
+    it, cuts = res.iterations.reshape(3, 2), res.cut_trials.reshape(3, 2)
+    assert (it[:, 1] < it[:, 0]).all()  # 1: CO needs fewer iterations for every set
+    assert res.converged.all() and (res.final_max_abs_error < 0.005).all()  # 2
+    assert cuts[1, 0] < cuts[0, 0] and cuts[1, 1] <= cuts[0, 1]  # 3
+    assert (it[1] > it[0]).all()  # 4
+    # 5 does not hold: joint 3 (index 2) cuts most BEA trials of every set, set 3 included
+    for s in range(3):
+        joints = res.stop_joint[2 * s][res.cut[2 * s]]
+        assert np.bincount(joints, minlength=3).argmax() == 2

@@ -18,7 +18,7 @@ from ..results.atomic import atomic_write_text
 from .checkpoint import CHECKPOINT
 from .errors import ConfigError
 from .job import run_job
-from .paths import CONFIG_DIR, ROOT
+from .paths import CONFIG_DIR, hydra_argv
 from .sweep import FAILED, presets_help
 
 __all__ = ["main", "cli", "compose_error", "Interrupted", "EXIT_CONFIG"]
@@ -92,10 +92,7 @@ def cli(argv=None) -> None:
     use_host_devices()  # before anything touches JAX: one device per core
     jax.config.update("jax_enable_x64", True)  # this process computes in float64 throughout
     OmegaConf.register_new_resolver("jilc_sweeps", presets_help, replace=True)  # for --help
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not any(a.startswith("hydra.searchpath") for a in argv):
-        argv.append(f"hydra.searchpath=[file://{ROOT}]")
-    sys.argv = [sys.argv[0]] + argv
+    sys.argv = [sys.argv[0]] + hydra_argv(sys.argv[1:] if argv is None else argv)
     # Hydra prints its own errors and exits 1 unless HYDRA_FULL_ERROR is set; with it
     # set, they reach us, and a config that does not compose gets the one-line error
     # and exit status of any other bad value.

@@ -21,6 +21,8 @@ ARGUMENT_KEYS = {
     "eps": "ilc.eps", "mu": "ilc.mu", "max_iterations": "ilc.max_iterations",
     "divergence_guard": "ilc.divergence_guard", "bounds": "ilc.bounds",
     "disturbance_scale": "disturbance.scale", "algorithm": "algorithms",
+    "disturbance_placement": "disturbance.placement", "co_margin": "ilc.co_margin",
+    "target_rho": "estimate.target_rho",
     "save_trajectories": "output.trajectory_every",
     "estimate.masses": "estimate.mass_scale",  # the estimate's masses are the robot's x mass_scale
 }

@@ -64,14 +64,36 @@ def _models(cfg: dict) -> tuple:
     masses = _array("robot.masses", r["masses"], [(n,)])
     friction = {f: _array(f"robot.{f}", r[f], [(), (n,)]) for f in ("viscous", "coulomb")}
     scale = _array("estimate.mass_scale", e["mass_scale"], [(), (n,)])
+    errors = dict(com_scale=_array("estimate.com_scale", e["com_scale"], [(), (n,)]),
+                  inertia_scale=None if e["inertia_scale"] is None else
+                  _array("estimate.inertia_scale", e["inertia_scale"], [(), (n,)]))
+    radii = {k: _array(f"{k}.radius", cfg[k]["radius"], [(), (n,)]) for k in ("robot", "estimate")}
     try:
-        robot = paper_robot(r["radius"], masses=masses, gravity=r["gravity"], **friction)
+        robot = paper_robot(radii["robot"], masses=masses, gravity=r["gravity"], **friction)
         # The estimate's masses are the robot's x mass_scale (paper_estimate scales PAPER_MASSES).
-        estimate = paper_estimate(e["radius"], mass_scale=scale * masses / np.asarray(PAPER_MASSES),
-                                  gravity=robot.gravity, viscous=robot.viscous, coulomb=robot.coulomb)
+        estimate = paper_estimate(radii["estimate"], mass_scale=scale * masses / np.asarray(PAPER_MASSES),
+                                  gravity=robot.gravity, viscous=robot.viscous, coulomb=robot.coulomb, **errors)
+        if e["target_rho"] is not None:  # the same errors, raised to the power that gives target_rho
+            estimate = _to_rho(robot, estimate, e["target_rho"])
     except ValueError as err:
         raise config_error(err) from None
     return robot, estimate
+
+
+def _to_rho(robot, estimate, target):
+    """``estimate`` with its per-link errors relative to ``robot`` scaled to rho = ``target``."""
+    from ..model.robot import take_robot
+    from ..model.variants import scale_to_rho
+
+    factors = dict(mass_scale=estimate.masses / robot.masses,
+                   com_scale=np.linalg.norm(estimate.coms, axis=-1) / np.linalg.norm(robot.coms, axis=-1),
+                   inertia_scale=np.trace(estimate.inertias, axis1=-2, axis2=-1)
+                   / np.trace(robot.inertias, axis1=-2, axis2=-1))
+    scaled, rho, reached = scale_to_rho(robot, float(target), **factors)
+    if not reached[0]:
+        raise ValueError(f"estimate.target_rho: these errors reach no rho = {target} "
+                         f"(at most {rho[0]:.4g}); make them larger")
+    return take_robot(scaled, 0)
 
 
 def _gain_set(spec: dict, key: str, n: int) -> Gains:
@@ -130,6 +152,8 @@ def _run_kwargs(cfg: dict) -> dict:
     return dict(dt=sim["dt"], substeps=sim["substeps"], max_iterations=ilc["max_iterations"],
                 eps=ilc["eps"], mu=ilc["mu"], bounds=_bounds(ilc["bounds"]),
                 disturbance_scale=cfg["disturbance"]["scale"], T=sim["T"],
+                disturbance_placement=cfg["disturbance"]["placement"],
+                co_margin=None if ilc["bounds"] is not None else ilc["co_margin"],  # a given box wins
                 divergence_guard=ilc["divergence_guard"], dtype=sim["dtype"],
                 reference=desired, disturbance=disturbance)
 

@@ -1,10 +1,11 @@
 """The config's types and defaults: Hydra structured configs, registered in the ConfigStore.
 
 Every default of the config is set here, once, and taken from the Python object that
-holds it: the gain sets from :data:`jilc.engine.gains.PAPER_GAINS`, the robot and the
-estimate from :mod:`jilc.model.robot` (PAPER_MASSES, DEFAULT_RADIUS,
-DEFAULT_ESTIMATE_MASS_SCALE, ``paper_robot``'s defaults), the simulation and ILC
-settings from the defaults of :func:`jilc.run_ilc`; the app's own defaults (output,
+holds it: the gain sets from :data:`jilc.engine.gains.PAPER_GAINS`, the paper's
+masses and gravity from :mod:`jilc.model.robot`, the unknowns of the model (link
+radius, the estimate's errors, the CO margin, the disturbance's placement and scale)
+from the calibrated variant :data:`jilc.model.calibrated.CALIBRATED`, the simulation
+and ILC settings from the defaults of :func:`jilc.run_ilc`; the app's own defaults (output,
 grid, gain scales, algorithms) are set here too. Why Python and not yaml: these numbers are facts of the Python API, which notebooks
 use without Hydra; stating them again in conf/ would let the two drift apart. So the
 yaml files of conf/ hold no default, only comments and the values of the options that
@@ -27,7 +28,8 @@ from omegaconf.errors import OmegaConfBaseException
 
 from ..engine.gains import GAIN_FIELDS, PAPER_GAINS
 from ..engine.loop import run_ilc
-from ..model.robot import DEFAULT_ESTIMATE_MASS_SCALE, DEFAULT_RADIUS, PAPER_MASSES, paper_robot
+from ..model.calibrated import CALIBRATED
+from ..model.robot import PAPER_MASSES, paper_robot
 from .errors import ConfigError
 
 __all__ = ["Config", "SCHEMA", "typed_config"]
@@ -41,6 +43,9 @@ def _defaults(fn) -> dict:
 
 
 _RUN, _ROBOT = _defaults(run_ilc), _defaults(paper_robot)
+# The model's unknowns default to the calibrated variant (jilc.model.calibrated); the
+# Python functions' own defaults are the first guess (+experiment=first_guess).
+_CAL = CALIBRATED
 
 
 def _list(values):
@@ -51,7 +56,7 @@ def _list(values):
 class RobotConf:
     """The true arm, :func:`jilc.paper_robot` (paper Table 1, homogeneous cylinders)."""
 
-    radius: float = DEFAULT_RADIUS  # [m] link radius (assumption)
+    radius: Any = _CAL["radius"]  # [m] link radius (calibrated assumption), a number or a list of n
     masses: List[float] = _list(PAPER_MASSES)  # [kg] Table 1
     gravity: List[float] = _list(_ROBOT["gravity"])  # [m/s^2]
     viscous: Any = _ROBOT["viscous"]  # [N m s/rad], a number or a list of n
@@ -60,13 +65,18 @@ class RobotConf:
 
 @dataclass
 class EstimateConf:
-    """The estimate Ahat: the robot's geometry, link masses x mass_scale.
+    """The estimate Ahat: the robot's geometry with per-link errors (:func:`jilc.paper_estimate`).
 
     docs/model.md#7-the-estimate-and-the-convergence-factor-rho
     """
 
-    radius: float = DEFAULT_RADIUS
-    mass_scale: Any = _list(DEFAULT_ESTIMATE_MASS_SCALE)  # a number (every link) or a list of n
+    radius: Any = _CAL["radius"]  # a number or a list of n
+    mass_scale: Any = _list(_CAL["mass_scale"])  # a number (every link) or a list of n
+    com_scale: Any = _list(_CAL["com_scale"])  # the COM (from joint i) x this, a number or a list of n
+    inertia_scale: Any = _list(_CAL["inertia_scale"])  # the inertia x this; null: scaled with the mass
+    # The errors above raised to the power that gives this rho (jilc.model.variants.scale_to_rho);
+    # null: as given.
+    target_rho: Optional[float] = None
 
 
 @dataclass
@@ -93,7 +103,8 @@ class GainsConf:
 
 @dataclass
 class DisturbanceConf:
-    scale: float = _RUN["disturbance_scale"]  # factor on eta of (3.7)
+    scale: float = _CAL["disturbance_scale"]  # factor on eta of (3.7)
+    placement: str = _CAL["disturbance_placement"]  # torque, acceleration (A(q) eta) or output (y = q + eta)
 
 
 @dataclass
@@ -113,6 +124,7 @@ class IlcConf:
     # (docs/model.md#2-assumptions-where-the-paper-is-silent). Typed Any, not a dataclass:
     # OmegaConf 2.3 cannot merge a dict into an Optional dataclass that is None.
     bounds: Any = _RUN["bounds"]
+    co_margin: Optional[float] = _CAL["co_margin"]  # the default box's margin over max_t |q_d|; null: eps
     divergence_guard: float = _RUN["divergence_guard"]
 
 
