@@ -75,7 +75,7 @@ def test_a_variants_six_runs_equal_the_same_runs_alone():
     space = Space()
     v = draw(space, 2, np.random.default_rng(3))
     settings = Settings(samples=2, **SMALL)
-    _, _, s, results = evaluate(space, settings, v)
+    _, _, s, results, factors = evaluate(space, settings, v)
     m = models(space, v.take([1]))
     one = jilc.run_ilc(jilc.paper_robot(float(v.radius[1])), jilc.model.robot.take_robot(m.estimate, 0),
                        jilc.stack_gains([jilc.paper_gains(g) for g in ("set1", "set1", "set2", "set2", "set3", "set3")]),
@@ -88,6 +88,9 @@ def test_a_variants_six_runs_equal_the_same_runs_alone():
     # into the code: the same arithmetic up to the order of its roundings
     np.testing.assert_allclose(res.max_abs_error[6:, : one.cut.shape[1]], one.max_abs_error, rtol=1e-10)
     np.testing.assert_array_equal(s.cut_trials[1], one.cut_trials)
+    # the final factors are those of the estimate that ran, relative to the robot
+    est = jilc.model.robot.take_robot(m.estimate, 0)
+    np.testing.assert_allclose(factors[1, 0], est.masses / jilc.paper_robot(float(v.radius[1])).masses, rtol=1e-12)
 
 
 def test_the_search_resumes_where_it_stopped():

@@ -21,17 +21,18 @@ from .job import run_job
 from .paths import CONFIG_DIR, hydra_argv
 from .sweep import FAILED, presets_help
 
-__all__ = ["main", "cli", "compose_error", "Interrupted", "EXIT_CONFIG"]
+__all__ = ["main", "cli", "hydra_app", "compose_error", "Interrupted", "EXIT_CONFIG", "EXIT_SIGNAL",
+           "raise_interrupted"]
 
 EXIT_CONFIG = 2  # a bad config value
-_EXIT_SIGNAL = {"SIGINT": 128 + signal.SIGINT, "SIGTERM": 128 + signal.SIGTERM}  # 130, 143
+EXIT_SIGNAL = {"SIGINT": 128 + signal.SIGINT, "SIGTERM": 128 + signal.SIGTERM}  # 130, 143
 
 
 class Interrupted(Exception):
     """SIGTERM or SIGINT: stop between writes (every file is complete or absent)."""
 
 
-def _raise_interrupted(signum, frame):
+def raise_interrupted(signum, frame):
     raise Interrupted(signal.Signals(signum).name)
 
 
@@ -46,7 +47,7 @@ def main(cfg) -> None:
     outdir = Path(hc.runtime.output_dir)
     multirun = hc.mode == RunMode.MULTIRUN
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, _raise_interrupted)
+        signal.signal(sig, raise_interrupted)
     plain = OmegaConf.to_container(cfg, resolve=True)
     try:
         run_job(plain, outdir)
@@ -59,7 +60,7 @@ def main(cfg) -> None:
     except Interrupted as err:
         print(f"\ninterrupted ({err}); finished iterations are in {outdir / CHECKPOINT}; "
               "rerun the same command with resume=true to continue", file=sys.stderr)
-        sys.exit(_EXIT_SIGNAL[str(err)])
+        sys.exit(EXIT_SIGNAL[str(err)])
     else:
         (outdir / FAILED).unlink(missing_ok=True)  # a rerun that succeeds clears an old failure
 
@@ -81,17 +82,18 @@ def compose_error(ex: Exception) -> str | None:
     return None
 
 
-def cli(argv=None) -> None:
-    """``python -m jilc [overrides]``: the Hydra app with conf/ and sweeps/ on its path."""
+def hydra_app(config_name: str, task, argv=None) -> None:
+    """Run ``task`` as the Hydra app of ``conf/<config_name>.yaml``: host devices and
+    float64 first, conf/ and sweeps/ on the search path, and a config that does not
+    compose as a one-line ``error: KEY: ...`` with exit status 2 (``python -m jilc``
+    and ``python -m jilc.calibrate``)."""
     import hydra
     import jax
-    from omegaconf import OmegaConf
 
     from ..engine.parallel import use_host_devices
 
     use_host_devices()  # before anything touches JAX: one device per core
     jax.config.update("jax_enable_x64", True)  # this process computes in float64 throughout
-    OmegaConf.register_new_resolver("jilc_sweeps", presets_help, replace=True)  # for --help
     sys.argv = [sys.argv[0]] + hydra_argv(sys.argv[1:] if argv is None else argv)
     # Hydra prints its own errors and exits 1 unless HYDRA_FULL_ERROR is set; with it
     # set, they reach us, and a config that does not compose gets the one-line error
@@ -99,10 +101,18 @@ def cli(argv=None) -> None:
     user_wants_traceback = os.environ.get("HYDRA_FULL_ERROR") == "1"
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
-        hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")(main)()
+        hydra.main(config_path=str(CONFIG_DIR), config_name=config_name, version_base="1.3")(task)()
     except Exception as ex:
         message = None if user_wants_traceback else compose_error(ex)
         if message is None:
             raise
         print(f"error: {message}", file=sys.stderr)
         sys.exit(EXIT_CONFIG)
+
+
+def cli(argv=None) -> None:
+    """``python -m jilc [overrides]``: the Hydra app with conf/ and sweeps/ on its path."""
+    from omegaconf import OmegaConf
+
+    OmegaConf.register_new_resolver("jilc_sweeps", presets_help, replace=True)  # for --help
+    hydra_app("config", main, argv)

@@ -31,7 +31,7 @@ from ..results.atomic import atomic_write_bytes, atomic_write_text, staged_files
 from ..results.rows import write_csv
 from .run import RUNS_PER_VARIANT, Evaluation, Settings, calibrate, evaluate, rank
 from .score import PAPER_ITERATIONS, PAPER_RUNS, Scores
-from .space import Range, Space, Variants, models
+from .space import Range, Space, Variants, draw
 
 __all__ = ["space_and_settings", "run_calibration", "variant_overrides", "STATE"]
 
@@ -61,8 +61,6 @@ def _check_before_work(space: Space, settings: Settings) -> None:
     except ValueError as err:
         raise ValueError(f"calibration.batch_variants: {err}") from None
     if space.target_rho is not None:  # the largest errors the search may scale to
-        from .space import draw
-
         v = draw(space, min(settings.samples, 512), np.random.default_rng(settings.seed))
         robot = stack_robots([paper_robot(float(r)) for r in v.radius])
         worst = with_link_errors(robot, v.mass_error ** 8, v.com_error ** 8, v.inertia_error ** 8)
@@ -74,6 +72,7 @@ def _check_before_work(space: Space, settings: Settings) -> None:
 def _state_bytes(e: Evaluation, fingerprint: str) -> bytes:
     buf = io.BytesIO()
     np.savez(buf, fingerprint=np.asarray(fingerprint), rho=e.rho, reached=e.reached, stage=e.stage,
+             factors=e.factors,
              **{f"v_{k}": v for k, v in e.variants._asdict().items()},
              **{f"s_{k}": v for k, v in e.scores._asdict().items()})
     return buf.getvalue()
@@ -84,35 +83,27 @@ def _load_state(path: Path, fingerprint: str) -> Evaluation:
         if str(z["fingerprint"]) != fingerprint:
             raise ValueError(f"resume: {path} was written by a different calibration config; remove it")
         return Evaluation(Variants(**{k: z[f"v_{k}"] for k in Variants._fields}), z["rho"], z["reached"],
-                          Scores(**{k: z[f"s_{k}"] for k in Scores._fields}), z["stage"])
+                          Scores(**{k: z[f"s_{k}"] for k in Scores._fields}), z["stage"], z["factors"])
 
 
-def _factors(space: Space, v: Variants) -> dict:
-    """The estimate's final per-link factors (after scaling to the target rho)."""
-    m = models(space, v)
-    robot = m.robot
-    return dict(mass_scale=m.estimate.masses / robot.masses,
-                com_scale=np.linalg.norm(m.estimate.coms, axis=-1) / np.linalg.norm(robot.coms, axis=-1),
-                inertia_scale=np.trace(m.estimate.inertias, axis1=-2, axis2=-1)
-                / np.trace(robot.inertias, axis1=-2, axis2=-1))
+FACTORS = ("mass_scale", "com_scale", "inertia_scale")  # the rows of Evaluation.factors
 
 
-def variant_overrides(space: Space, v: Variants, i: int) -> list:
+def variant_overrides(e: Evaluation, i: int) -> list:
     """The main job's config overrides that run variant ``i`` (``python -m jilc ...``)."""
-    one = v.take([i])
-    f = {k: x[0] for k, x in _factors(space, one).items()}
+    v, f = e.variants.take([i]), dict(zip(FACTORS, e.factors[i]))
     lst = lambda a: "[" + ",".join(f"{x:.6g}" for x in a) + "]"
-    return [f"robot.radius={one.radius[0]:.6g}", f"estimate.radius={one.radius[0]:.6g}",
+    return [f"robot.radius={v.radius[0]:.6g}", f"estimate.radius={v.radius[0]:.6g}",
             f"estimate.mass_scale={lst(f['mass_scale'])}", f"estimate.com_scale={lst(f['com_scale'])}",
             f"estimate.inertia_scale={lst(f['inertia_scale'])}",
-            f"ilc.co_margin={one.co_margin[0]:.6g}", f"disturbance.placement={PLACEMENTS[one.placement[0]]}",
-            f"disturbance.scale={one.scale[0]:.6g}"]
+            f"ilc.co_margin={v.co_margin[0]:.6g}", f"disturbance.placement={PLACEMENTS[v.placement[0]]}",
+            f"disturbance.scale={v.scale[0]:.6g}"]
 
 
 def _columns(space: Space, e: Evaluation, order) -> dict:
     """Flat columns of every variant (best first), for the CSV and the npz."""
     v, s = e.variants.take(order), e.scores
-    f = _factors(space, v)
+    f = dict(zip(FACTORS, np.moveaxis(e.factors[order], 1, 0)))
     cols = {"rank": np.arange(len(order)), "stage": e.stage[order], "radius": v.radius,
             "placement": np.asarray([PLACEMENTS[i] for i in v.placement]), "scale": v.scale,
             "co_margin": v.co_margin, "rho": e.rho[order], "reached_rho": e.reached[order]}
@@ -137,7 +128,7 @@ def _fine_rerun(space: Space, settings: Settings, e: Evaluation, best: int) -> d
     if not settings.fine_dt:
         return None
     t0 = time.perf_counter()
-    _, _, s, _ = evaluate(space, settings, e.variants.take([best]), dt=settings.fine_dt)
+    _, _, s, _, _ = evaluate(space, settings, e.variants.take([best]), dt=settings.fine_dt)
     return dict(dt=settings.fine_dt, iterations=s.iterations[0].tolist(), cut_trials=s.cut_trials[0].tolist(),
                 claims=s.claims[0].tolist(), distance=int(s.distance[0]),
                 bea_main_joint=(s.main_joint[0] + 1).tolist(), seconds=time.perf_counter() - t0)
@@ -189,7 +180,7 @@ def run_calibration(cfg: dict, outdir, fingerprint: str = "") -> dict:
             plot_sensitivity(arrays, stage / "sensitivity.png")
     top = rows[: int(cfg.get("top", 10))]
     summary = dict(variants=len(order), seconds=search_s, variants_per_s=len(order) / search_s,
-                   best=rows[0], best_overrides=variant_overrides(space, e.variants, best),
+                   best=rows[0], best_overrides=variant_overrides(e, best),
                    fine=fine, top=top, config=cfg)
     atomic_write_text(outdir / "calibration.json", json.dumps(summary, indent=1, default=str))
     state.unlink(missing_ok=True)

@@ -63,6 +63,7 @@ class Evaluation(NamedTuple):
     reached: np.ndarray  # (V,) bool, the estimate reaches the target rho
     scores: Scores
     stage: np.ndarray  # (V,) int, 1 or 2
+    factors: np.ndarray  # (V, 3, n) the estimate's final mass, COM, inertia factors (Models.factors)
 
 
 def _repeat(robot: Robot, k: int) -> Robot:
@@ -80,7 +81,7 @@ def evaluate(space: Space, settings: Settings, v: Variants, *, dt: float | None 
              progress: Callable | None = None) -> tuple:
     """Scores of the variants ``v`` (one engine call per ``batch_variants``).
 
-    Returns (rho (V,), reached (V,), Scores, engine results of each call).
+    Returns (rho (V,), reached (V,), Scores, engine results of each call, factors (V, 3, n)).
     """
     V, k = len(v.radius), RUNS_PER_VARIANT
     dt = settings.dt if dt is None else dt
@@ -99,14 +100,14 @@ def evaluate(space: Space, settings: Settings, v: Variants, *, dt: float | None 
         s = score(res.iterations.reshape(c, k), res.converged.reshape(c, k), res.cut.reshape(c, k, K),
                   res.stop_joint.reshape(c, k, K), max_iterations=settings.max_iterations,
                   penalty=settings.penalty)
-        parts.append((m.rho, m.reached, s))
+        parts.append((m.rho, m.reached, s, m.factors()))
         results.append(res)
         if progress is not None:
             progress(min(start + c, V), V)
     rho = np.concatenate([p[0] for p in parts])
     reached = np.concatenate([p[1] for p in parts])
     scores = Scores(*[np.concatenate([p[2][i] for p in parts]) for i in range(len(Scores._fields))])
-    return rho, reached, scores, results
+    return rho, reached, scores, results, np.concatenate([p[3] for p in parts])
 
 
 def _rank(e: Evaluation) -> np.ndarray:
@@ -134,8 +135,8 @@ def calibrate(space: Space, settings: Settings, *, progress: Callable | None = N
         have = 0 if evaluation is None else int((evaluation.stage == stage).sum())
         for start in range(have, len(v.radius), settings.batch_variants):
             chunk = v.take(slice(start, start + settings.batch_variants))
-            rho, reached, s, _ = evaluate(space, settings, chunk)
-            part = Evaluation(chunk, rho, reached, s, np.full(len(rho), stage))
+            rho, reached, s, _, factors = evaluate(space, settings, chunk)
+            part = Evaluation(chunk, rho, reached, s, np.full(len(rho), stage), factors)
             evaluation = part if evaluation is None else _concat(evaluation, part)
             if on_batch is not None:
                 on_batch(evaluation)
@@ -155,13 +156,13 @@ def _concat(a: Evaluation, b: Evaluation) -> Evaluation:
     return Evaluation(Variants.concat([a.variants, b.variants]), np.concatenate([a.rho, b.rho]),
                       np.concatenate([a.reached, b.reached]),
                       Scores(*[np.concatenate([x, y]) for x, y in zip(a.scores, b.scores)]),
-                      np.concatenate([a.stage, b.stage]))
+                      np.concatenate([a.stage, b.stage]), np.concatenate([a.factors, b.factors]))
 
 
 def _select(e: Evaluation, mask) -> Evaluation:
     idx = np.flatnonzero(mask)
     return Evaluation(e.variants.take(idx), e.rho[idx], e.reached[idx],
-                      Scores(*[x[idx] for x in e.scores]), e.stage[idx])
+                      Scores(*[x[idx] for x in e.scores]), e.stage[idx], e.factors[idx])
 
 
 def rank(e: Evaluation) -> np.ndarray:

@@ -146,6 +146,15 @@ class Models(NamedTuple):
     q_min: np.ndarray  # (V, n) CO box
     q_max: np.ndarray  # (V, n)
 
+    def factors(self) -> np.ndarray:
+        """(V, 3, n): the estimate's final mass, COM and inertia factor of each link
+        (after the scaling to the target rho), relative to the true robot."""
+        r, e = self.robot, self.estimate
+        return np.stack([e.masses / r.masses,
+                         np.linalg.norm(e.coms, axis=-1) / np.linalg.norm(r.coms, axis=-1),
+                         np.trace(e.inertias, axis1=-2, axis2=-1) / np.trace(r.inertias, axis1=-2, axis2=-1)],
+                        axis=1)
+
 
 def models(space: Space, v: Variants, T: float = 2 * math.pi) -> Models:
     """The true robots, the estimates (scaled to ``space.target_rho`` if set) and the CO
