@@ -41,7 +41,7 @@ class Settings:
     fine_dt: float = 1e-5  # the best variant is re-run at this step (0: not)
     eps: float = 0.3
     mu: float = 0.005
-    max_iterations: int = 60
+    max_iterations: int = 40  # a variant slower than this is far from the paper (its counts are <= 20)
     penalty: float = 5.0  # score = distance + penalty x failed claims
 
     def check(self) -> None:
