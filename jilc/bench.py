@@ -58,7 +58,6 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     iteration.
     """
     import jax
-    import jax.numpy as jnp
 
     import jilc
     from jilc.engine.batch import prepare

@@ -35,7 +35,7 @@ Choices where docs/model.md leaves room (documented again at the functions):
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -110,7 +109,7 @@ def evaluate(space: Space, settings: Settings, v: Variants, *, dt: float | None 
     return rho, reached, scores, results, np.concatenate([p[3] for p in parts])
 
 
-def _rank(e: Evaluation) -> np.ndarray:
+def rank(e: Evaluation) -> np.ndarray:
     """Variant indices, best first: lowest score among those that reach the target rho."""
     key = np.where(e.reached, e.scores.score, np.inf)
     return np.lexsort((e.scores.distance, key))
@@ -146,7 +145,7 @@ def calibrate(space: Space, settings: Settings, *, progress: Callable | None = N
     run(1, first)
     if settings.refine_best and settings.refine_per:
         stage1 = _select(evaluation, evaluation.stage == 1)
-        best = stage1.variants.take(_rank(stage1)[: settings.refine_best])
+        best = stage1.variants.take(rank(stage1)[: settings.refine_best])
         run(2, perturb(space, best, settings.refine_per, settings.refine_spread,
                        np.random.default_rng(settings.seed + 1)))
     return evaluation
@@ -163,8 +162,3 @@ def _select(e: Evaluation, mask) -> Evaluation:
     idx = np.flatnonzero(mask)
     return Evaluation(e.variants.take(idx), e.rho[idx], e.reached[idx],
                       Scores(*[x[idx] for x in e.scores]), e.stage[idx], e.factors[idx])
-
-
-def rank(e: Evaluation) -> np.ndarray:
-    """Variant indices of ``e``, best first."""
-    return _rank(e)

@@ -208,7 +208,6 @@ def plot_iteration_duration(h, path):
     """
     if not _has(h, "stop_time"):
         return None
-    B = _batch(h)
     st = _finite(_get(h, "stop_time"))
     cut = _get(h, "cut")
     cut = np.zeros(st.shape, bool) if cut is None else np.asarray(cut, bool)
