@@ -21,14 +21,18 @@ import numpy as np
 from ..model.reference import desired as paper_desired
 from ..model.reference import disturbance as paper_disturbance
 from ..model.robot import Robot
-from .batch import Params, Static, check_positive_int, pad_samples, prepare
+from .batch import SMALL_BATCH, Params, Static, check_positive_int, pad_samples, prepare
 from .gains import Gains
 from .memory import check_memory
 from .parallel import Placement, choose_devices
+from .pipeline import pipelined_iterations
 from .result import IlcResult
-from .trial import make_trial
+from .trial import make_trial, reached_goal
 
-__all__ = ["LoopState", "run_ilc", "compile_count"]
+__all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "PIPELINE_RUNS"]
+
+# Runs a pipelined call holds at most by default (trials x batch, see pipeline_width).
+PIPELINE_RUNS = 8
 
 
 @functools.partial(jax.jit, static_argnames=("st", "record", "learn"), donate_argnames=("u",))
@@ -39,9 +43,7 @@ def _iteration(st: Static, p: Params, u, active, last, record=False, learn=True)
     Returns (u_{k+1}, TrialStats, goal (B,), recorded positions or None).
     """
     u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn)
-    goal = active & (stats.j_star == st.N + 1) & ~stats.diverged  # docs/model.md#6-goal-and-iteration-count
-    for i in range(st.n):
-        goal = goal & (stats.max_abs_error[i] < p.mu)
+    goal = reached_goal(st, p, stats, active)
     keep = goal | stats.diverged | ~active | last  # the feed-forward of the last trial
     u_out = tuple(jnp.where(keep, u[i], u_next[i]) for i in range(st.n))
     return u_out, stats, goal, q_traj
@@ -49,7 +51,7 @@ def _iteration(st: Static, p: Params, u, active, last, record=False, learn=True)
 
 def compile_count() -> int:
     """How many programs of the batched iteration JAX has compiled in this process."""
-    return _iteration._cache_size()
+    return _iteration._cache_size() + pipelined_iterations._cache_size()
 
 
 def _excursions(h: np.ndarray, dt_eff: float) -> dict:
@@ -174,6 +176,7 @@ def run_ilc(
     disturbance_placement="torque",
     co_margin=None,
     dtype: str = "float64",
+    pipeline: int | None = None,
 ) -> IlcResult:
     """Run a batch of ILC runs (BEA, CO or unconstrained) until each meets the goal.
 
@@ -218,6 +221,10 @@ def run_ilc(
         per run.
       dtype: "float64" (default) or "float32", the precision of the simulation and
         of u on device (results come back as float64 arrays).
+      pipeline: consecutive trials run as one compiled call, each one sample behind
+        the previous (``engine/pipeline.py``; the results are the same); default
+        :func:`pipeline_width` (small batches only). A checkpoint is then taken
+        after each such call, progress after every trial.
 
     Returns:
       :class:`IlcResult`.
@@ -229,11 +236,22 @@ def run_ilc(
                     save_trajectories=save_trajectories, progress=progress, checkpoint=checkpoint,
                     resume_from=resume_from, devices=devices, reference=reference,
                     disturbance=disturbance, disturbance_placement=disturbance_placement,
-                    co_margin=co_margin, dtype=dtype)
+                    co_margin=co_margin, dtype=dtype, pipeline=pipeline)
+
+
+def pipeline_width(B: int, devices: int, save_trajectories: int) -> int:
+    """Trials per compiled call by default: PIPELINE_RUNS // B for a batch of at most
+    SMALL_BATCH runs on one device (no saved trajectories), otherwise 1 (larger
+    batches fill the kernels by themselves). It does not depend on max_iterations,
+    so that changing it does not recompile (a run that stops early discards the
+    rest of its last call)."""
+    if B > SMALL_BATCH or devices > 1 or save_trajectories:
+        return 1
+    return max(1, PIPELINE_RUNS // B)
 
 
 def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories, progress,
-         checkpoint, resume_from, devices, **batch_args) -> IlcResult:
+         checkpoint, resume_from, devices, pipeline, **batch_args) -> IlcResult:
     start = time.perf_counter()
     K = check_positive_int(max_iterations, "max_iterations")
     batch = prepare(robot, estimate, gains, algorithm, **batch_args)
@@ -247,6 +265,9 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
     traj_idx = np.arange(0, N + 1, every) if every else None
     M = 0 if traj_idx is None else len(traj_idx)
     check_memory(B, N, n, K, M)
+    P = pipeline_width(B, place.devices, every) if pipeline is None else check_positive_int(pipeline, "pipeline")
+    if P > 1 and (every or place.devices > 1):
+        raise ValueError(f"pipeline: {P} trials per call need one device and save_trajectories=0")
 
     s = LoopState.initial(B, N, n, K, M) if resume_from is None else LoopState.from_dict(
         resume_from, B, N, n, K, M)
@@ -262,19 +283,35 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
             out[:, :, i] = place.take(x)[: N + 1].T
         return out
 
-    for k in range(s.next_k, K):
-        if not s.active.any():
-            break
-        u, stats, goal, q_k = _iteration(st, p, u, place.put(s.active, fill=False), k == K - 1,
-                                         record=bool(every))
-        stats = jax.tree_util.tree_map(place.take, stats)
-        s = s.record(k, stats, place.take(goal), st, T, traj_idx, runs_first(q_k) if every else None)
+    def report(k: int) -> None:
         if progress is not None:
             progress(k, dict(finished=int(B - s.active.sum()), total=B,
                              worst_error=float(np.nanmax(s.error_norm_max[:, k]))))
+
+    def save(u) -> None:
+        nonlocal s
         if checkpoint is not None:
             s = s._replace(u=np.stack([np.asarray(place.take(x)[: N + 1], np.float64) for x in u], axis=-1))
             checkpoint(s.to_dict())
+
+    k = s.next_k
+    while k < K and s.active.any():
+        if P == 1:
+            u, stats, goal, q_k = _iteration(st, p, u, place.put(s.active, fill=False), k == K - 1,
+                                             record=bool(every))
+            stats = jax.tree_util.tree_map(place.take, stats)
+            s = s.record(k, stats, place.take(goal), st, T, traj_idx, runs_first(q_k) if every else None)
+            report(k)
+        else:  # trials k .. k+P-1 in one call; those after a run's last are discarded
+            u, stats, goal = pipelined_iterations(st, P, p, u, place.put(s.active, fill=False), K - k)
+            stats, goal = jax.tree_util.tree_map(np.asarray, (stats, goal))
+            for q in range(min(P, K - k)):
+                if not s.active.any():
+                    break
+                s = s.record(k + q, jax.tree_util.tree_map(lambda x: x[q], stats), goal[q], st, T)
+                report(k + q)
+        save(u)
+        k = s.next_k
     K_run = int(s.iterations.max()) + 1
 
     u_final, q_last = runs_first(u), s.q_last

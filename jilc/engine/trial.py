@@ -42,7 +42,8 @@ from ..model.robot import Robot
 from .batch import ACCELERATION, BEA, CO, OUTPUT, TORQUE, Params, Static
 from .integrate import rk4_stages
 
-__all__ = ["Status", "Carry", "Excursion", "TrialStats", "Models", "models", "make_trial", "UNROLL_SUBSTEPS"]
+__all__ = ["Status", "Carry", "Excursion", "TrialStats", "Models", "models", "initial_carry", "sample",
+           "trial_stats", "reached_goal", "make_trial", "UNROLL_SUBSTEPS"]
 
 # Substeps per sample written out in the trial's code; more run in a fori_loop, so
 # that compile time does not grow with their number (written out: 4.8 s at 4
@@ -380,62 +381,89 @@ def learning_update(st: Static, p: Params, u_j, x: Stage, learns) -> tuple:
     return tuple(jnp.where(learns, u_j[i] + step[i], u_j[i]) for i in range(n))
 
 
+def no_excursion(st: Static, B: int) -> Excursion:
+    """Never outside yet: excess 0, no samples, joint -1."""
+    return Excursion(jnp.zeros((B,), st.dtype), jnp.zeros((B,), jnp.int32), jnp.full((B,), -1, jnp.int32))
+
+
+def initial_carry(st: Static, active) -> Carry:
+    """The carry at sample 0 of a trial: x_k(0) = x_d(0) (3.4); inactive runs FINISHED."""
+    n, B = st.n, active.shape[0]
+    q_d0, qd_d0 = signals(st, jnp.asarray(0.0, st.dtype))[:2]
+    q0 = tuple(jnp.broadcast_to(q_d0[i], (B,)) for i in range(n))
+    return Carry(
+        q=q0, qd=tuple(jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)),
+        max_abs=tuple(jnp.zeros((B,), st.dtype) for _ in range(n)),
+        norm_max=jnp.zeros((B,), st.dtype), q_rec=q0,
+        status=jnp.where(active, Status.ALIVE, Status.FINISHED).astype(jnp.int32),
+        j_star=jnp.full((B,), st.N + 1, jnp.int32), stop_joint=jnp.full((B,), -1, jnp.int32),
+        cylinder=no_excursion(st, B), box=no_excursion(st, B),
+    )
+
+
+def sample(st: Static, p: Params, m: Models, c: Carry, j, u_j, record: bool, on_grid=None):
+    """Sample j of every run: steps 1-5 of the module doc; returns (carry, outputs).
+
+    ``j`` is the sample index, a scalar or one per run (a pipeline's trials are at
+    different samples, see ``engine/pipeline.py``); ``on_grid`` (B,) marks the runs
+    whose j is a sample of the grid (default: j <= N).
+    """
+    n = st.n
+    t = j.astype(st.dtype) * st.dt_eff
+    sig = stage_signals(st, t, min(st.substeps, UNROLL_SUBSTEPS))  # time-only, every stage
+    alive = c.alive & ((j <= st.N) if on_grid is None else on_grid)  # samples past N only pad the last chunk
+    y = measured(st, p, sig[0], list(c.q), list(c.qd))[0]
+    # ||e|| of the sampled output is materialised with the first stage (a square
+    # root with several users would be a kernel of its own).
+    norm_e = jnp.sqrt(sum((sig[0][0][i] - y[i]) ** 2 for i in range(n)))
+    x = stage(st, p, m, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=True, extra=norm_e)
+    norm_e = x.extra
+
+    excess = box_excess(p, y)
+    cut, diverged, joint = check_constraint(p, c, x, excess, norm_e, alive)
+    sampled = alive & ~diverged  # the measured samples 0..j*
+    max_abs, norm_max, q_rec = update_statistics(c, x, y, norm_e, sampled)
+    # The excursions get a fusion of their own: inside the sample's tie below they
+    # made XLA materialise the position rows as 3 extra kernels (measured; 1 here).
+    cylinder, box = la.tie(excursions(p, c, x, excess, norm_e, sampled))
+    stopped = cut | diverged
+    learns = alive & ~stopped
+    u_next = learning_update(st, p, u_j, x, learns)
+    q_new, qd_new = integrate(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t)
+
+    status = jnp.where(cut, Status.CUT, jnp.where(diverged, Status.DIVERGED, c.status))
+    c = Carry(
+        q=tuple(jnp.where(learns, q_new[i], c.q[i]) for i in range(n)),  # frozen after j*
+        qd=tuple(jnp.where(learns, qd_new[i], c.qd[i]) for i in range(n)),
+        max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status.astype(jnp.int32),
+        j_star=jnp.where(stopped, j, c.j_star), stop_joint=jnp.where(cut, joint, c.stop_joint),
+        cylinder=cylinder, box=box,
+    )
+    out = (u_next, q_rec if record else None)
+    if st.tie:  # everything the sample emits, in one fusion
+        c, out = la.tie((c, out))
+    return c, out
+
+
+def trial_stats(c: Carry) -> TrialStats:
+    """What a trial reports, from its final carry."""
+    return TrialStats(j_star=c.j_star, stop_joint=c.stop_joint, max_abs_error=jnp.stack(c.max_abs),
+                      error_norm_max=c.norm_max, diverged=c.status == Status.DIVERGED,
+                      cylinder=c.cylinder, box=c.box)
+
+
+def reached_goal(st: Static, p: Params, stats: TrialStats, active):
+    """(B,) the trial met the goal: not cut, not diverged, max_j |e_i(t_j)| < mu for
+    every joint (docs/model.md#6-goal-and-iteration-count)."""
+    goal = active & (stats.j_star == st.N + 1) & ~stats.diverged
+    for i in range(st.n):
+        goal = goal & (stats.max_abs_error[i] < p.mu)
+    return goal
+
+
 def make_trial(st: Static):
     """The pure trial function for the static configuration ``st`` (see the module doc)."""
     n = st.n
-
-    def initial_carry(active) -> Carry:
-        B = active.shape[0]
-        q_d0, qd_d0 = signals(st, jnp.asarray(0.0, st.dtype))[:2]
-        q0 = tuple(jnp.broadcast_to(q_d0[i], (B,)) for i in range(n))  # (3.4): x_k(0) = x_d(0)
-        return Carry(
-            q=q0, qd=tuple(jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)),
-            max_abs=tuple(jnp.zeros((B,), st.dtype) for _ in range(n)),
-            norm_max=jnp.zeros((B,), st.dtype), q_rec=q0,
-            status=jnp.where(active, Status.ALIVE, Status.FINISHED).astype(jnp.int32),
-            j_star=jnp.full((B,), st.N + 1, jnp.int32), stop_joint=jnp.full((B,), -1, jnp.int32),
-            cylinder=no_excursion(B), box=no_excursion(B),
-        )
-
-    def no_excursion(B) -> Excursion:
-        return Excursion(jnp.zeros((B,), st.dtype), jnp.zeros((B,), jnp.int32), jnp.full((B,), -1, jnp.int32))
-
-    def sample(p: Params, m: Models, c: Carry, j, u_j, record: bool):
-        """Sample j of every run: steps 1-5 of the module doc; returns (carry, outputs)."""
-        t = j.astype(st.dtype) * st.dt_eff
-        sig = stage_signals(st, t, min(st.substeps, UNROLL_SUBSTEPS))  # time-only, every stage
-        alive = c.alive & (j <= st.N)  # samples past N only pad the last chunk
-        y = measured(st, p, sig[0], list(c.q), list(c.qd))[0]
-        # ||e|| of the sampled output is materialised with the first stage (a square
-        # root with several users would be a kernel of its own).
-        norm_e = jnp.sqrt(sum((sig[0][0][i] - y[i]) ** 2 for i in range(n)))
-        x = stage(st, p, m, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=True, extra=norm_e)
-        norm_e = x.extra
-
-        excess = box_excess(p, y)
-        cut, diverged, joint = check_constraint(p, c, x, excess, norm_e, alive)
-        sampled = alive & ~diverged  # the measured samples 0..j*
-        max_abs, norm_max, q_rec = update_statistics(c, x, y, norm_e, sampled)
-        # The excursions get a fusion of their own: inside the sample's tie below they
-        # made XLA materialise the position rows as 3 extra kernels (measured; 1 here).
-        cylinder, box = la.tie(excursions(p, c, x, excess, norm_e, sampled))
-        stopped = cut | diverged
-        learns = alive & ~stopped
-        u_next = learning_update(st, p, u_j, x, learns)
-        q_new, qd_new = integrate(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t)
-
-        status = jnp.where(cut, Status.CUT, jnp.where(diverged, Status.DIVERGED, c.status))
-        c = Carry(
-            q=tuple(jnp.where(learns, q_new[i], c.q[i]) for i in range(n)),  # frozen after j*
-            qd=tuple(jnp.where(learns, qd_new[i], c.qd[i]) for i in range(n)),
-            max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status.astype(jnp.int32),
-            j_star=jnp.where(stopped, j, c.j_star), stop_joint=jnp.where(cut, joint, c.stop_joint),
-            cylinder=cylinder, box=box,
-        )
-        out = (u_next, q_rec if record else None)
-        if st.tie:  # everything the sample emits, in one fusion
-            c, out = la.tie((c, out))
-        return c, out
 
     def trial(p: Params, u, active, record: bool, learn: bool = True):
         """One trial k for every run; returns (u_{k+1}, TrialStats, q trajectory or None).
@@ -452,7 +480,7 @@ def make_trial(st: Static):
 
         def body(packed, xs):
             j, u_j = xs
-            c, out = sample(p, m, Carry.unpack(packed, n), j, list(u_j), record)
+            c, out = sample(st, p, m, Carry.unpack(packed, n), j, list(u_j), record)
             return c.pack(), out
 
         def more(state):
@@ -472,7 +500,7 @@ def make_trial(st: Static):
             return k + 1, packed, u_next, traj
 
         # Samples never reached keep u_k (no learning at or after j*).
-        state = (jnp.asarray(0, jnp.int32), initial_carry(active).pack(),
+        state = (jnp.asarray(0, jnp.int32), initial_carry(st, active).pack(),
                  tuple(jnp.copy(x) for x in u) if learn else None,
                  tuple(jnp.zeros_like(x) for x in u) if record else None)
         k_end, packed, u_next, q_traj = jax.lax.while_loop(more, chunk, state)
@@ -480,9 +508,6 @@ def make_trial(st: Static):
         if record:  # after the last chunk run, the recorded position stays frozen
             rows = jnp.arange(st.samples)[:, None]
             q_traj = tuple(jnp.where(rows >= k_end * C, c.q_rec[i], q_traj[i]) for i in range(n))
-        stats = TrialStats(j_star=c.j_star, stop_joint=c.stop_joint, max_abs_error=jnp.stack(c.max_abs),
-                           error_norm_max=c.norm_max, diverged=c.status == Status.DIVERGED,
-                           cylinder=c.cylinder, box=c.box)
-        return (u_next if learn else u), stats, q_traj
+        return (u_next if learn else u), trial_stats(c), q_traj
 
     return trial

@@ -1,0 +1,114 @@
+"""Pipelined ILC iterations: P consecutive trials of a small batch in one scan.
+
+Trial k + 1 needs u_{k+1}(t_j) only at sample j, and the learning update (3.2)
+writes u_{k+1}(t_j) at sample j of trial k. So trial k + 1 can run one sample
+behind trial k, trial k + 2 two samples behind, and so on: at scan step s the
+pipeline's trial p (= trial k + p) is at sample j = s - p, and takes as its u(t_j)
+what trial p - 1 emitted one step earlier. The P trials then form one batch of
+P x B runs (trial-major), which the kernels of a sample process at the cost of
+about one: a batch of one run is bound by the number of kernels per sample, not
+by their arithmetic (README, "Where the time goes").
+
+Each trial computes exactly what it computes alone, so the results are those of P
+calls of the single trial. A run that meets its goal (or diverges, or reaches
+max_iterations) at trial p has computed trials p + 1 .. P - 1 in vain; the loop
+discards them. The trial-stopping rule is unchanged: a cut trial freezes at j*,
+and its successors still receive u(t_j) for j >= j* (= the cut trial's own, (3.2)
+learns nothing there).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from .batch import Params, Static
+from .trial import Carry, initial_carry, models, reached_goal, sample, trial_stats
+
+__all__ = ["pipelined_iterations", "PIPELINE_CHUNK"]
+
+# Steps per chunk of the pipeline's scan: every buffer of the loop body stays small
+# enough (<= 512 bytes: (chunk, P B) float64 slices of u) for XLA's CPU runtime to
+# run the body's kernels in sequence in the calling thread (engine/batch.py).
+PIPELINE_CHUNK = 8
+
+
+def _tile(p: Params, P: int) -> Params:
+    """Each per-run leaf (batch axis last) repeated for the P trials: run b of trial
+    p is column p B + b."""
+    return jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * P, axis=-1), p)
+
+
+def _trials(st: Static, P: int, p: Params, u, active):
+    """P consecutive trials k .. k+P-1 of every run, trial p one sample behind trial
+    p - 1. Returns (U, stats): U the P + 1 feed-forwards u_k .. u_{k+P} (each n x
+    (samples, B)) and stats the TrialStats of the P trials (leaves (P, ...))."""
+    n, B = st.n, active.shape[0]
+    C = min(PIPELINE_CHUNK, st.chunk)
+    pv, V = _tile(p, P), P * B
+    m = models(st, pv)
+    lag = jnp.repeat(jnp.arange(P, dtype=jnp.int32), B)  # (V,) each column's trial p
+    steps = st.samples + -(-(P - 1) // C) * C  # trial P - 1 reaches the last sample
+    u_in = tuple(jnp.pad(x, ((0, steps - st.samples), (0, 0))) for x in u)
+
+    def body(state, xs):
+        packed, flight = state
+        s, u_s = xs
+        j = s - lag
+        # trial 0 reads u_k; trial p what trial p - 1 emitted one step earlier
+        u_j = [jnp.concatenate([u_s[i], flight[i][:V - B]]) for i in range(n)]
+        c, (u_next, _) = sample(st, pv, m, Carry.unpack(packed, n), j, u_j, False,
+                                on_grid=(j >= 0) & (j <= st.N))
+        return (c.pack(), tuple(u_next)), u_next
+
+    def more(state):
+        k, (packed, _), _ = state
+        return (k < steps // C) & jnp.any(Carry.unpack(packed, n).alive)
+
+    def chunk(state):
+        k, carry, out = state
+        start = k * C
+        xs = (start + jnp.arange(C, dtype=jnp.int32),
+              tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u_in))
+        carry, u_c = jax.lax.scan(body, carry, xs)
+        out = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(out, u_c))
+        return k + 1, carry, out
+
+    flight = tuple(jnp.zeros((V,), st.dtype) for _ in range(n))
+    state = (jnp.asarray(0, jnp.int32), (initial_carry(st, jnp.concatenate([active] * P)).pack(), flight),
+             tuple(jnp.zeros((steps, V), st.dtype) for _ in range(n)))
+    k_end, (packed, _), out = jax.lax.while_loop(more, chunk, state)
+
+    # Trial p's u_{k+p+1}(t_j) was emitted at step j + p. Samples a trial never
+    # reached (the loop ended with no run alive) learned nothing: they keep its
+    # predecessor's u, as a single trial keeps u_k there.
+    rows = jnp.arange(st.samples)[:, None]
+    U = [tuple(u)]
+    for q in range(P):
+        emitted = tuple(x[q: q + st.samples, q * B:(q + 1) * B] for x in out)
+        U.append(tuple(jnp.where(rows + q < k_end * C, e, prev) for e, prev in zip(emitted, U[-1])))
+    split = lambda x: jnp.moveaxis(x.reshape(x.shape[:-1] + (P, B)), -2, 0)
+    stats = jax.tree_util.tree_map(split, trial_stats(Carry.unpack(packed, n)))
+    return U, stats
+
+
+@functools.partial(jax.jit, static_argnames=("st", "P"), donate_argnames=("u",))
+def pipelined_iterations(st: Static, P: int, p: Params, u, active, remaining):
+    """Trials k .. k+P-1 and their updates for the whole batch (``remaining`` =
+    max_iterations - k trials are allowed).
+
+    Returns (u, stats, goal): each run's feed-forward for its next trial (that of
+    its first trial that met the goal, diverged or was its last, as
+    :func:`jilc.engine.loop._iteration` keeps it; else u_{k+P}), and the P trials'
+    TrialStats and goal flags (leading axis P).
+    """
+    U, stats = _trials(st, P, p, u, active)
+    goal = jax.vmap(lambda s: reached_goal(st, p, s, active))(stats)
+    last = (jnp.arange(P) == remaining - 1)[:, None]
+    terminal = jnp.concatenate([goal | stats.diverged | last, jnp.ones((1, active.shape[0]), bool)])
+    keep = jnp.where(active, jnp.argmax(terminal, axis=0), 0)  # (B,) which of u_k .. u_{k+P}
+    u_out = tuple(jnp.take_along_axis(jnp.stack([Ui[i] for Ui in U]), keep[None, None, :], axis=0)[0]
+                  for i in range(st.n))
+    return u_out, stats, goal

@@ -1,0 +1,98 @@
+"""Pipelined iterations (engine/pipeline.py): P trials per compiled call, each one
+sample behind the previous, give the results of one trial per call.
+
+The reference is the ordinary loop (``pipeline=1``), run in the same process. Batches
+of 2 or more runs must agree bit for bit: every trial computes the same operations
+on the same values. A batch of one run is compiled as scalar code without the
+pipeline and as vector code with it, which rounds differently (1e-14, as a batch of
+two copies of the run does), so it is compared to the batch tolerance.
+"""
+
+import numpy as np
+import pytest
+
+import jilc
+from jilc.engine.loop import compile_count, pipeline_width
+
+DT = 1e-2
+ROBOT, ESTIMATE = jilc.paper_robot(), jilc.paper_estimate()
+SETS = [jilc.paper_gains(s) for s in ("set1", "set2", "set3")]
+FIELDS = ("iterations", "trials", "converged", "diverged", "stop_time", "cut", "stop_joint",
+          "max_abs_error", "error_norm_max", "u", "q")
+
+
+def _run(gains, algos, **kw):
+    kw.setdefault("dt", DT)
+    return jilc.run_ilc(ROBOT, ESTIMATE, gains, algos, **kw)
+
+
+def _assert_same(a, b, rtol=0.0):
+    for f in FIELDS:
+        x, y = np.asarray(getattr(a, f)), np.asarray(getattr(b, f))
+        assert x.shape == y.shape, f
+        if rtol and x.dtype.kind == "f":
+            np.testing.assert_allclose(x, y, rtol=rtol, atol=1e-12, err_msg=f)
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=f)
+    for k in a.excursion:
+        if rtol and a.excursion[k].dtype.kind == "f":
+            np.testing.assert_allclose(a.excursion[k], b.excursion[k], rtol=rtol, atol=1e-12, err_msg=k)
+        else:
+            np.testing.assert_array_equal(a.excursion[k], b.excursion[k], err_msg=k)
+
+
+# Runs that stop at different trials inside one pipelined call: a loose goal that
+# the unconstrained and the BEA run meet early, a CO run cut in most trials.
+CASE = dict(mu=0.03, eps=np.array([0.3, 0.3, 0.12]), max_iterations=11)
+
+
+def test_pipelined_batch_equals_one_trial_per_call_bit_for_bit():
+    gains, algos = jilc.stack_gains(SETS), ["ilc", "bea", "co"]
+    one = _run(gains, algos, pipeline=1, **CASE)
+    assert len(set(one.iterations.tolist())) > 1  # the runs stop at different trials
+    assert one.cut.any()
+    for P in (2, 4, 8):  # blocks that end before, at and after the runs' last trials
+        _assert_same(_run(gains, algos, pipeline=P, **CASE), one)
+
+
+def test_pipelined_single_run_equals_the_loop_to_rounding():
+    for algo, g in (("ilc", SETS[2]), ("co", SETS[0])):
+        one = _run(g, algo, pipeline=1, **CASE)
+        _assert_same(_run(g, algo, pipeline=3, **CASE), one, rtol=1e-12)
+
+
+def test_pipeline_is_the_default_for_small_batches_only():
+    assert pipeline_width(1, 1, 0) == 8
+    assert pipeline_width(2, 1, 0) == 4
+    assert pipeline_width(3, 1, 0) == 2
+    assert pipeline_width(1, 1, 5) == 1  # trajectories are saved per trial
+    assert pipeline_width(8, 1, 0) == 1
+    assert pipeline_width(2, 2, 0) == 1
+
+
+def test_pipelined_run_resumes_from_a_checkpoint_with_the_same_results():
+    gains, algos = jilc.stack_gains(SETS[:2]), ["ilc", "co"]
+    case = dict(CASE, eps=CASE["eps"][1:])
+    saved = []
+    full = _run(gains, algos, pipeline=4, checkpoint=saved.append, **case)
+    assert [int(s["next_k"]) for s in saved][:2] == [4, 8]  # one checkpoint per call of 4 trials
+    resumed = _run(gains, algos, pipeline=4, resume_from=saved[0], **case)
+    _assert_same(resumed, full)
+
+
+def test_progress_is_reported_after_every_trial_and_nothing_recompiles():
+    gains, algos = jilc.stack_gains(SETS[:2]), ["bea", "co"]
+    _run(gains, algos, pipeline=4, max_iterations=6)  # warm
+    before, seen = compile_count(), []
+    _run(gains, algos, pipeline=4, max_iterations=6, eps=0.25, progress=lambda k, info: seen.append(k))
+    assert seen == list(range(6))
+    assert compile_count() == before
+
+
+@pytest.mark.parametrize("kw,message", [
+    (dict(pipeline=0), "pipeline: must be an integer >= 1, got 0"),
+    (dict(pipeline=2, save_trajectories=10), "pipeline: 2 trials per call need one device and save_trajectories=0"),
+])
+def test_bad_pipeline_is_refused_naming_it(kw, message):
+    with pytest.raises(ValueError, match="^" + message.replace("(", r"\(").replace(")", r"\)") + "$"):
+        _run(SETS[0], "bea", max_iterations=2, **kw)
