@@ -8,6 +8,15 @@ a call is short. The batch mixes BEA and CO
 runs of the paper's gain sets on the paper arm. The NumPy reference is timed on
 1000 samples (best of 3) at batch <= 64, on 20 samples (once) at larger batches.
 
+In the same process the bench times two peers of one ILC iteration, written without
+jilc as a user who wants speed would (:mod:`jilc.peers`), on the same batch, dt,
+gains mix and eps: a batch-vectorised NumPy port (``numpy-batch``, timed on a prefix
+of at most ``--numpy-peer-samples`` samples and extrapolated per trial-step; the row
+gives ``samples`` and ``extrapolated``) and a Numba port (``numba``, compile excluded;
+the optional extra ``pip install -e '.[bench]'``), at every ``--batch`` size and for
+the single run at ``--single-dt``. Every ``jax`` row gets ``ratio_numba`` and
+``ratio_numpy_batch``: its trial-steps/s over the peer's of the same batch and dt.
+
     python -m jilc.bench                      # the default suite
     python -m jilc.bench --batch 1024 --dt 1e-3 --json
 """
@@ -149,6 +158,117 @@ def bench_numpy(B: int, dt: float, samples: int = 200, repeat: int = 1) -> dict:
                 compile_s=0.0)
 
 
+
+# The NumPy peer is timed on max(100, NUMPY_PEER_STEPS / B) samples at most (and at most
+# --numpy-peer-samples): a prefix of the trial at large batches, extrapolated.
+NUMPY_PEER_STEPS = 200_000
+
+
+def _peer_problem(B: int, dt: float, substeps: int = 1, samples: int | None = None):
+    """The peers' batch of the bench (paper arm, BEA/CO of the three gain sets, eps = 1e3,
+    so no trial is cut) on the first ``samples`` samples of the grid (all by default)."""
+    import jilc
+    from jilc.peers import problem
+
+    gains, algos = _batch(B)
+    N = int(round(2 * math.pi / dt))
+    dt_eff = 2 * math.pi / N
+    prefix = samples is not None and samples < N
+    T = samples * dt_eff if prefix else 2 * math.pi
+    pr = problem(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=dt_eff, T=T, substeps=substeps,
+                 eps=1e3)
+    return pr, N
+
+
+def blas_threads():
+    """Threads of NumPy's OpenBLAS (the NumPy peer's one matrix product per stage), or None."""
+    import ctypes
+    import glob
+    import os
+
+    for lib in glob.glob(os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs", "*openblas*")):
+        for name in ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
+                     "openblas_get_num_threads64_", "openblas_get_num_threads"):
+            try:
+                return int(getattr(ctypes.CDLL(lib), name)())
+            except (OSError, AttributeError):
+                continue
+    return None
+
+
+def peer_settings() -> dict:
+    """Threads and versions of the peers (numba: one worker thread per core by default)."""
+    from jilc.peers import numba_loop
+
+    out = {"numpy_batch": {"numpy": np.__version__, "blas_threads": blas_threads(),
+                           "note": "elementwise ufuncs on one thread; one (16, 11) x (11, B) BLAS product per stage"},
+           "numba": {"available": numba_loop.AVAILABLE}}
+    if numba_loop.AVAILABLE:
+        import numba
+
+        out["numba"].update(version=numba.__version__, threads=numba_loop.threads(),
+                            fastmath=sorted(numba_loop.FASTMATH))
+    else:
+        out["numba"]["install"] = numba_loop.INSTALL
+    return out
+
+
+def bench_peer(impl: str, B: int, dt: float, substeps: int = 1, repeat: int = 3,
+               samples: int | None = None) -> dict:
+    """Time one ILC iteration of a peer (``numba`` or ``numpy-batch``) on B runs; a result row.
+
+    The Numba peer is compiled on a small batch first (``compile_s``) and warmed up on
+    the real one; the NumPy peer, timed on ``samples`` samples, is extrapolated to the
+    whole trial per trial-step (no trial is cut, so every sample costs the same).
+    """
+    from jilc.peers import numba_loop, numpy_batch
+
+    mod = numba_loop if impl == "numba" else numpy_batch
+    compile_s = 0.0
+    if impl == "numba":
+        warm, _ = _peer_problem(2, 0.01, substeps, samples=10)
+        t0 = time.perf_counter()
+        mod.iteration(warm, np.zeros((2, warm.N + 1, 3)))
+        compile_s = time.perf_counter() - t0
+    pr, N = _peer_problem(B, dt, substeps, samples)
+    u = np.zeros((B, pr.N + 1, 3))
+    t0 = time.perf_counter()
+    out = mod.iteration(pr, u)
+    first = time.perf_counter() - t0
+    calls = max(repeat, min(50, math.ceil(1.0 / max(first, 1e-3))))
+    best = math.inf if impl == "numba" else first  # numba: the first call was the warm-up
+    spent = 0.0
+    for _ in range(calls - (impl != "numba")):
+        if spent > 5.0 and best < math.inf:
+            break  # long calls: a few are enough
+        t0 = time.perf_counter()
+        out = mod.iteration(pr, u)
+        elapsed = time.perf_counter() - t0
+        best, spent = min(best, elapsed), spent + elapsed
+    if np.any(out.j_star != pr.N + 1):
+        raise RuntimeError(f"bench: {int(np.sum(out.j_star != pr.N + 1))} of {B} {impl} trials were cut")
+    steps = B * (pr.N + 1)
+    threads = min(B, numba_loop.threads()) if impl == "numba" else 1
+    return dict(impl=impl, batch=B, dt=dt, substeps=substeps, dtype="float64", devices=1, threads=threads,
+                trial_steps_per_s=steps / best, s_per_iteration=best * (N + 1) / (pr.N + 1),
+                compile_s=compile_s, samples=pr.N + 1, extrapolated=pr.N < N)
+
+
+PEER_RATIOS = {"numba": "ratio_numba", "numpy-batch": "ratio_numpy_batch"}
+
+
+def add_peer_ratios(results: list) -> None:
+    """Each ``jax`` row's trial-steps/s over the peers' of the same batch, dt and substeps
+    (None where the peer was not timed)."""
+    for r in results:
+        if r["impl"] != "jax":
+            continue
+        for impl, key in PEER_RATIOS.items():
+            peer = next((p for p in results if p["impl"] == impl and p["batch"] == r["batch"]
+                         and p["dt"] == r["dt"] and p["substeps"] == r["substeps"]), None)
+            r[key] = r["trial_steps_per_s"] / peer["trial_steps_per_s"] if peer else None
+
+
 def paper_table(dt: float, dtype: str = "float64") -> dict:
     """End-to-end seconds of the paper's six runs to convergence, compile included."""
     import jilc
@@ -187,6 +307,11 @@ def main(argv=None) -> int:
     parser.add_argument("--variant-batch", type=int, nargs="*", default=[1024],
                         help="batches of model variants (per-run robot and estimate parameters) to time "
                              "beside the folded fixed-robot path")
+    parser.add_argument("--peers", nargs="*", default=list(PEER_RATIOS), choices=list(PEER_RATIOS),
+                        help="peers timed at every --batch and the --single-dt run (none: skip them)")
+    parser.add_argument("--numpy-peer-samples", type=int, default=2000,
+                        help="the NumPy peer is timed on min(this, max(100, "
+                             f"{NUMPY_PEER_STEPS} / B)) samples, extrapolated per trial-step")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
     import jax
@@ -230,9 +355,31 @@ def main(argv=None) -> int:
                       key=lambda r: r["trial_steps_per_s"], default=None)
         ratio = f", jax/numpy = {jax_row['trial_steps_per_s'] / row['trial_steps_per_s']:.0f}x" if jax_row else ""
         print(f"numpy B={B:5d}: {row['trial_steps_per_s']:.3e} trial-steps/s{ratio}", file=sys.stderr)
+    peers = peer_settings()
+    if "numba" in args.peers and not peers["numba"]["available"]:
+        print(f"numba peer: unavailable (numba is not installed: {peers['numba']['install']})", file=sys.stderr)
+    cases = [(B, args.dt, args.substeps) for B in args.batch] + ([(1, args.single_dt, 1)] if args.single_dt else [])
+    for impl in args.peers:
+        if impl == "numba" and not peers["numba"]["available"]:
+            continue
+        for B, dt, substeps in cases:
+            N = int(round(2 * math.pi / dt))
+            samples = None
+            if impl == "numpy-batch":
+                samples = min(N, args.numpy_peer_samples, max(100, math.ceil(NUMPY_PEER_STEPS / B)))
+            row = bench_peer(impl, B, dt, substeps, args.repeat, samples)
+            results.append(row)
+            jax_row = next((r for r in results if r["impl"] == "jax" and r["batch"] == B and r["dt"] == dt
+                            and r["dtype"] == "float64" and r["substeps"] == substeps), None)
+            ratio = f", jax/{impl} = {jax_row['trial_steps_per_s'] / row['trial_steps_per_s']:.3g}x" if jax_row else ""
+            where = f" (timed on {row['samples']} samples, extrapolated)" if row["extrapolated"] else ""
+            print(f"{impl} B={B:5d} dt={dt:g} threads={row['threads']}: {row['trial_steps_per_s']:.3e} "
+                  f"trial-steps/s, {row['s_per_iteration']:.3f} s/iteration{where}"
+                  + (f", compile {row['compile_s']:.1f} s" if impl == "numba" else "") + ratio, file=sys.stderr)
+    add_peer_ratios(results)
     tables = [paper_table(args.paper_dt, dtype) for dtype in args.dtype] if args.paper_dt else []
     paper_s = next((t["seconds"] for t in tables if t["dtype"] == "float64"), None)
-    out = {"results": results, "paper_table_s": paper_s, "paper_table": tables,
+    out = {"results": results, "paper_table_s": paper_s, "paper_table": tables, "peers": peers,
            "peak_rss_mb": _peak_rss_mb(), "forward_dynamics_1024_s": fd_s}
     if args.json:
         print(json.dumps(out))

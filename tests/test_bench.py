@@ -1,25 +1,52 @@
 """The benchmark runs and prints its JSON schema (timings themselves are not asserted)."""
 
 import json
+import math
 import subprocess
 import sys
+
+from jilc.peers import numba_loop
 
 
 def test_bench_json_schema():
     proc = subprocess.run(
         [sys.executable, "-m", "jilc.bench", "--batch", "2", "--dt", "0.01", "--single-dt", "0",
-         "--paper-dt", "0", "--numpy-batch", "2", "--variant-batch", "2", "--repeat", "1", "--iterations", "2", "--json"],
+         "--paper-dt", "0", "--numpy-batch", "2", "--variant-batch", "2", "--repeat", "1", "--iterations", "2",
+         "--numpy-peer-samples", "100", "--json"],
         capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert set(out) >= {"results", "paper_table_s", "peak_rss_mb"}
+    assert set(out) >= {"results", "paper_table_s", "peak_rss_mb", "peers"}
     impls = {r["impl"] for r in out["results"]}
-    assert impls == {"jax", "jax-variants", "numpy"}
+    peers = {"numpy-batch"} | ({"numba"} if numba_loop.AVAILABLE else set())
+    assert impls == {"jax", "jax-variants", "numpy"} | peers
     for r in out["results"]:
         assert set(r) >= {"impl", "batch", "dt", "substeps", "dtype", "devices", "trial_steps_per_s",
                           "s_per_iteration", "compile_s"}
         assert r["trial_steps_per_s"] > 0 and r["batch"] == 2
         if r["impl"] == "jax":
             assert r["iterations"] == 2
+    rows = {r["impl"]: r for r in out["results"]}
+    N = round(2 * math.pi / 0.01)
+    # The NumPy peer: timed on the first 100 samples, extrapolated to the N + 1 per trial-step.
+    numpy_peer = rows["numpy-batch"]
+    assert numpy_peer["samples"] == 100 + 1 and numpy_peer["extrapolated"] is True and numpy_peer["threads"] == 1
+    assert math.isclose(numpy_peer["s_per_iteration"], 2 * (N + 1) / numpy_peer["trial_steps_per_s"], rel_tol=1e-9)
+    # Each jax row's ratios are its throughput over the peer's of this run.
+    jax_row = rows["jax"]
+    assert math.isclose(jax_row["ratio_numpy_batch"],
+                        jax_row["trial_steps_per_s"] / numpy_peer["trial_steps_per_s"], rel_tol=1e-12)
+    assert out["peers"]["numpy_batch"]["numpy"] and "blas_threads" in out["peers"]["numpy_batch"]
+    assert out["peers"]["numba"]["available"] is numba_loop.AVAILABLE
+    if numba_loop.AVAILABLE:
+        numba_row = rows["numba"]
+        assert numba_row["samples"] == N + 1 and numba_row["extrapolated"] is False
+        assert 1 <= numba_row["threads"] <= out["peers"]["numba"]["threads"]
+        assert jax_row["ratio_numba"] > 0
+        assert math.isclose(jax_row["ratio_numba"], jax_row["trial_steps_per_s"] / numba_row["trial_steps_per_s"],
+                            rel_tol=1e-12)
+    else:
+        assert jax_row["ratio_numba"] is None
+    assert "ratio_numba" not in rows["jax-variants"]  # the peers fold one robot: no variant ratio
     assert out["peak_rss_mb"] > 0
