@@ -254,6 +254,12 @@ def bench_peer(impl: str, B: int, dt: float, substeps: int = 1, repeat: int = 3,
                 compile_s=compile_s, samples=pr.N + 1, extrapolated=pr.N < N)
 
 
+def numpy_peer_samples(B: int, dt: float, cap: int = 2000) -> int:
+    """Samples the NumPy peer is timed on: min(N, cap, max(100, NUMPY_PEER_STEPS / B))."""
+    N = int(round(2 * math.pi / dt))
+    return min(N, cap, max(100, math.ceil(NUMPY_PEER_STEPS / B)))
+
+
 PEER_RATIOS = {"numba": "ratio_numba", "numpy-batch": "ratio_numpy_batch"}
 
 
@@ -363,10 +369,7 @@ def main(argv=None) -> int:
         if impl == "numba" and not peers["numba"]["available"]:
             continue
         for B, dt, substeps in cases:
-            N = int(round(2 * math.pi / dt))
-            samples = None
-            if impl == "numpy-batch":
-                samples = min(N, args.numpy_peer_samples, max(100, math.ceil(NUMPY_PEER_STEPS / B)))
+            samples = numpy_peer_samples(B, dt, args.numpy_peer_samples) if impl == "numpy-batch" else None
             row = bench_peer(impl, B, dt, substeps, args.repeat, samples)
             results.append(row)
             jax_row = next((r for r in results if r["impl"] == "jax" and r["batch"] == B and r["dt"] == dt

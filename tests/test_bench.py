@@ -5,6 +5,7 @@ import math
 import subprocess
 import sys
 
+from jilc.bench import numpy_peer_samples
 from jilc.peers import numba_loop
 
 
@@ -50,3 +51,13 @@ def test_bench_json_schema():
         assert jax_row["ratio_numba"] is None
     assert "ratio_numba" not in rows["jax-variants"]  # the peers fold one robot: no variant ratio
     assert out["peak_rss_mb"] > 0
+
+
+def test_numpy_peer_prefix():
+    """The README's rule: at most 2,000 samples, max(100, 200,000 / B) at large batches."""
+    assert numpy_peer_samples(1, 1e-3) == 2000
+    assert numpy_peer_samples(64, 1e-3) == 2000
+    assert numpy_peer_samples(1024, 1e-3) == 196  # + sample 0: the bench's 197
+    assert numpy_peer_samples(4096, 1e-3) == 100
+    assert numpy_peer_samples(1, 0.01) == 628  # a trial shorter than the cap: all of it
+    assert numpy_peer_samples(1, 1e-5, cap=500) == 500

@@ -169,7 +169,7 @@ def iteration(pr: Problem, u) -> PeerResult:
     phi = np.zeros((11, B))
     phi[_ONE] = 1.0
     bea, co = pr.algorithm == BEA, pr.algorithm == CO
-    eps, q_min, q_max = pr.eps, pr.q_min.T[:, :], pr.q_max.T[:, :]
+    eps, q_min, q_max = pr.eps, pr.q_min.T, pr.q_max.T  # (3, B) boxes
     alive = np.ones(B, bool)
     every = True  # all runs alive: no masking needed
     j_star = np.full(B, N + 1, np.int64)
@@ -193,7 +193,7 @@ def iteration(pr: Problem, u) -> PeerResult:
             within = (np.abs(q) <= pr.guard).all(axis=0) & (np.abs(qd) <= pr.guard).all(axis=0)
             cut &= alive & finite
             div = alive & ~cut & ~(finite & within)
-            measured = alive & ~div if not every else ~div
+            measured = alive & ~div
             # Error maxima over the measured samples 0..j* (the cut sample included).
             np.copyto(max_abs, np.maximum(max_abs, abs_e), where=measured)
             np.copyto(norm_max, np.maximum(norm_max, norm_e), where=measured)
