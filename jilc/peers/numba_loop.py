@@ -14,6 +14,10 @@ imports, :data:`AVAILABLE` is False and :func:`iteration` raises ImportError.
 ``fastmath``: every LLVM fast-math flag but ``nnan`` and ``ninf``. Those two let the
 compiler assume that no value is NaN or infinite, which would fold away the
 divergence check (a non-finite state must end the run as diverged, docs/model.md#4-one-trial).
+They cost nothing here: ``fastmath=True`` measured 1.9e6 trial-steps/s against 2.2e6 for
+these flags (batch 16, one thread, best of 8 interleaved calls, on a loaded machine).
+The RK4 stages share one call site (a loop over the four nodes): writing the four
+out took 1.6x the compile time and ran no faster.
 """
 
 from __future__ import annotations
