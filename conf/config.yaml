@@ -11,6 +11,7 @@ defaults:
   - estimate: paper
   - gains: paper
   - algorithm: paper
+  - reference: paper
   - disturbance: paper
   - sim: paper
   - ilc: paper

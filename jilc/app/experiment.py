@@ -9,16 +9,19 @@ keys (:mod:`jilc.app.errors`).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import jax
 import numpy as np
 
-from ..engine.batch import check_positive_int, prepare
+from ..engine.batch import check_positive_int, default_bounds, prepare
 from ..engine.gains import GAIN_FIELDS, Gains, stack_gains
 from ..engine.memory import check_memory
 from ..model.reference import desired, disturbance
+from ..model.references import load_waypoints_csv, sines, waypoints
 from ..model.robot import PAPER_AXES, PAPER_MASSES, Robot, paper_estimate, paper_robot
+from ..model.variants import with_link_errors
 from .errors import ConfigError, argument_name, config_error
 from .schema import typed_config
 
@@ -59,6 +62,8 @@ def _array(key: str, value, shapes=None) -> np.ndarray:
 
 def _models(cfg: dict) -> tuple:
     """The true robot and the estimate (paper_robot / paper_estimate check the values)."""
+    if cfg["robot"]["kind"] != "paper":
+        return _urdf_models(cfg)
     r, e = cfg["robot"], cfg["estimate"]
     n = len(PAPER_AXES)  # the paper chain's joints; everything after this uses robot.n
     masses = _array("robot.masses", r["masses"], [(n,)])
@@ -78,6 +83,155 @@ def _models(cfg: dict) -> tuple:
     except ValueError as err:
         raise config_error(err) from None
     return robot, estimate
+
+
+ROBOT_KINDS = ("paper", "urdf")
+REFERENCE_KINDS = ("paper", "sines", "waypoints")
+DISTURBANCE_KINDS = ("paper", "sines")
+CO_BOXES = ("limits", "reference")
+
+
+def _choice(key: str, value, options) -> str:
+    if value not in options:
+        raise ConfigError(f"{key}: unknown option {value!r}; expected one of {list(options)}")
+    return value
+
+
+def _urdf_chain(cfg: dict):
+    """robot=urdf: the chain of robot.path (or of example-robot-data's robot.name) from
+    robot.base to robot.tip (:func:`jilc.model.urdf.load_chain`), gravity robot.gravity."""
+    from pathlib import Path
+
+    from ..model import urdf
+
+    r = cfg["robot"]
+    _choice("robot.kind", r["kind"], ROBOT_KINDS)
+    gravity = _array("robot.gravity", r["gravity"], [(3,)])
+    if r["path"] is not None:
+        key, path = "robot.path", Path(r["path"])
+        if not path.is_file():
+            raise ConfigError(f"robot.path: no such file {r['path']!r}")
+    elif r["name"] is not None:
+        key = "robot.name"
+        try:
+            path = urdf.example_robot_urdf(r["name"])
+        except (ValueError, LookupError, ImportError, OSError) as err:
+            raise ConfigError(f"robot.name: {err}") from None
+    else:
+        raise ConfigError("robot.path: robot=urdf needs robot.path (a URDF file) or robot.name (e.g. ur5)")
+    try:
+        return _load_chain(str(path), r["base"], r["tip"], tuple(gravity.tolist()))
+    except (ValueError, KeyError, OSError) as err:
+        message = str(err).strip("'\"")
+        raise ConfigError(message if message.startswith(("robot.base", "robot.tip")) else f"{key}: {message}") from None
+
+
+@functools.lru_cache(maxsize=8)
+def _load_chain(path: str, base, tip, gravity: tuple):
+    """One parse per URDF and chain in a process (build_experiment asks for it twice)."""
+    from ..model.urdf import load_chain
+
+    return load_chain(path, base=base, tip=tip, gravity=gravity)
+
+
+def _urdf_models(cfg: dict) -> tuple:
+    """robot=urdf: the chain's robot (friction robot.viscous, robot.coulomb), and the estimate:
+    the same chain with link i's mass, COM and inertia x estimate.{mass,com,inertia}_scale[i]
+    (inertia_scale null: with the mass) (:func:`jilc.with_link_errors`)."""
+    from ..model.robot import validate_robot
+
+    chain = _urdf_chain(cfg)
+    r, e = cfg["robot"], cfg["estimate"]
+    n = chain.robot.n
+    friction = {f: np.broadcast_to(_array(f"robot.{f}", r[f], [(), (n,)]), (n,)).copy()
+                for f in ("viscous", "coulomb")}
+    scales = {k: _array(f"estimate.{k}", e[k], [(), (n,)]) for k in ("mass_scale", "com_scale")}
+    scales["inertia_scale"] = (scales["mass_scale"] if e["inertia_scale"] is None else
+                               _array("estimate.inertia_scale", e["inertia_scale"], [(), (n,)]))
+    try:
+        robot = chain.robot._replace(**friction)
+        validate_robot(robot, "robot")
+        estimate = with_link_errors(robot, **scales)
+        validate_robot(estimate, "estimate")
+        if e["target_rho"] is not None:
+            estimate = _to_rho(robot, estimate, e["target_rho"])
+    except ValueError as err:
+        name = argument_name(err) or ""
+        raise (ConfigError(f"estimate.{err}") if name.split(".")[0] in scales else config_error(err)) from None
+    return robot, estimate
+
+
+def _joint_limits(cfg: dict, n: int) -> tuple | None:
+    """(lower, upper) (n,) of the URDF's joint limits, NaN where a joint has none; None for
+    the paper's arm or a URDF without limits."""
+    if cfg["robot"]["kind"] != "urdf":
+        return None
+    chain = _urdf_chain(cfg)
+    if chain.lower is None or chain.upper is None:
+        return None
+    lower, upper = (np.where(np.isfinite(x), x, np.nan) for x in
+                    (np.asarray(chain.lower, np.float64), np.asarray(chain.upper, np.float64)))
+    return (lower, upper) if np.any(np.isfinite(lower) | np.isfinite(upper)) else None
+
+
+def _signals(cfg: dict, n: int) -> tuple:
+    """(reference, disturbance) of the config: hashable callables of t (see jilc.model.references)."""
+    ref, dist = cfg["reference"], cfg["disturbance"]
+    kind = _choice("reference.kind", ref["kind"], REFERENCE_KINDS)
+    try:
+        if kind == "paper":
+            reference = desired
+            if n != 3:
+                raise ValueError(f"reference.kind: the paper's q_d (3.3) has 3 joints, the robot {n}; "
+                                 "use reference=sines or reference=waypoints")
+        elif kind == "sines":
+            reference = sines(ref["amplitudes"], ref["frequencies"], ref["phases"], ref["offsets"],
+                              n=n, prefix="reference.")
+        else:
+            times, positions = ((ref["times"], ref["positions"]) if ref["csv"] is None else
+                                load_waypoints_csv(ref["csv"], n, prefix="reference."))
+            reference = waypoints(times, positions, n=n, prefix="reference.")
+            if reference.times[-1] > cfg["sim"]["T"]:
+                raise ValueError(f"reference.times: the last waypoint, at {reference.times[-1]:g}, is past "
+                                 f"the trial's end sim.T = {cfg['sim']['T']:g}; set sim.T")
+        if _choice("disturbance.kind", dist["kind"], DISTURBANCE_KINDS) == "paper":
+            eta = disturbance
+            if n != 3:
+                raise ValueError(f"disturbance.kind: the paper's eta (3.7) has 3 joints, the robot {n}; "
+                                 "use disturbance=sines or disturbance=off")
+        else:
+            eta = sines(dist["amplitudes"], dist["frequencies"], dist["phases"], dist["offsets"],
+                        n=n, prefix="disturbance.", disturbance=True)
+    except (ValueError, TypeError) as err:
+        raise ConfigError(str(err)) from None
+    return reference, eta
+
+
+def _check_inside_limits(reference, limits, T: float, names=None) -> None:
+    """The reference stays strictly inside the robot's joint limits over [0, T]."""
+    if limits is None:
+        return
+    t = np.linspace(0.0, T, 20_001)
+    q = np.asarray(reference(t)[0], dtype=np.float64)
+    for i, (lo, hi) in enumerate(zip(*limits)):
+        below, above = np.isfinite(lo) and q[:, i].min() <= lo, np.isfinite(hi) and q[:, i].max() >= hi
+        if below or above:
+            j = int(np.argmin(q[:, i]) if below else np.argmax(q[:, i]))
+            joint = f"joint {i + 1}" + (f" ({names[i]})" if names else "")
+            raise ConfigError(f"reference: q_d of {joint} reaches {q[j, i]:.6g} at t = {t[j]:.4g}, outside "
+                              f"its URDF limits [{lo:.6g}, {hi:.6g}]")
+
+
+def _limit_box(cfg: dict, reference, limits) -> tuple:
+    """ilc.co_box=limits: the URDF's limits; a joint without them max_t |q_d,i| + margin."""
+    ilc = cfg["ilc"]
+    margin = ilc["eps"] if ilc["co_margin"] is None else ilc["co_margin"]
+    try:
+        q_min, q_max = default_bounds(margin, cfg["sim"]["T"], reference=reference)
+    except (ValueError, TypeError) as err:
+        raise config_error(err) from None
+    lower, upper = limits
+    return np.where(np.isnan(lower), q_min, lower), np.where(np.isnan(upper), q_max, upper)
 
 
 def _to_rho(robot, estimate, target):
@@ -146,16 +300,26 @@ def _bounds(value) -> tuple | None:
     return tuple(_array(f"ilc.bounds.{k}", value[k]) for k in ("q_min", "q_max"))
 
 
-def _run_kwargs(cfg: dict) -> dict:
-    """run_ilc's keyword arguments from sim, ilc and disturbance (values unchecked)."""
+def _run_kwargs(cfg: dict, n: int = 3, limits=None) -> dict:
+    """run_ilc's keyword arguments from sim, ilc, reference and disturbance (values unchecked).
+
+    The CO box: ilc.bounds when given; else, with ilc.co_box=limits, the robot's URDF joint
+    limits (``limits``) where present; else max_t |q_d,i| + ilc.co_margin (the engine's default).
+    """
     sim, ilc = cfg["sim"], cfg["ilc"]
+    reference, eta = _signals(cfg, n)
+    bounds, co_box = _bounds(ilc["bounds"]), _choice("ilc.co_box", ilc["co_box"], CO_BOXES)
+    if limits is not None:
+        _check_inside_limits(reference, limits, sim["T"])
+        if bounds is None and co_box == "limits":
+            bounds = _limit_box(cfg, reference, limits)
     return dict(dt=sim["dt"], substeps=sim["substeps"], max_iterations=ilc["max_iterations"],
-                eps=ilc["eps"], mu=ilc["mu"], bounds=_bounds(ilc["bounds"]),
+                eps=ilc["eps"], mu=ilc["mu"], bounds=bounds,
                 disturbance_scale=cfg["disturbance"]["scale"], T=sim["T"],
                 disturbance_placement=cfg["disturbance"]["placement"],
-                co_margin=None if ilc["bounds"] is not None else ilc["co_margin"],  # a given box wins
+                co_margin=None if bounds is not None else ilc["co_margin"],  # a given box wins
                 divergence_guard=ilc["divergence_guard"], dtype=sim["dtype"],
-                reference=desired, disturbance=disturbance)
+                reference=reference, disturbance=eta)
 
 
 def _engine_check(robot, estimate, gains, algorithms, kwargs, sources=()) -> None:
@@ -195,7 +359,7 @@ def build_experiment(cfg: dict) -> Experiment:
     robot, estimate = _models(cfg)
     n = robot.n
     algorithms = list(cfg["algorithms"])
-    kwargs = _run_kwargs(cfg)
+    kwargs = _run_kwargs(cfg, n, _joint_limits(cfg, n))
     fb, lr = cfg["gains"]["feedback_scale"], cfg["gains"]["learning_scale"]
     if cfg["grid"]["enabled"]:
         return _grid_experiment(cfg, robot, estimate, algorithms, kwargs, fb, lr)

@@ -29,6 +29,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ..engine.gains import GAIN_FIELDS, PAPER_GAINS
 from ..engine.loop import run_ilc
 from ..model.calibrated import CALIBRATED
+from ..model.references import PAPER_ETA3_SINES, PAPER_SINES, PAPER_WAYPOINTS
 from ..model.robot import PAPER_MASSES, paper_robot
 from .errors import ConfigError
 
@@ -52,6 +53,12 @@ def _list(values):
     return field(default_factory=lambda: list(values))
 
 
+def _value(value):
+    """A default that may be a nested tuple (lists in the config)."""
+    plain = (lambda v: [plain(x) for x in v] if isinstance(v, tuple) else v)
+    return field(default_factory=lambda: plain(value))
+
+
 @dataclass
 class RobotConf:
     """The true arm, :func:`jilc.paper_robot` (paper Table 1, homogeneous cylinders)."""
@@ -61,6 +68,14 @@ class RobotConf:
     gravity: List[float] = _list(_ROBOT["gravity"])  # [m/s^2]
     viscous: Any = _ROBOT["viscous"]  # [N m s/rad], a number or a list of n
     coulomb: Any = _ROBOT["coulomb"]  # [N m], a number or a list of n
+    # robot=urdf (docs/model.md#10-references-and-disturbances-from-config): a revolute serial chain
+    # of a URDF file (robot.path) or of example-robot-data (robot.name, e.g. ur5), from the link
+    # robot.base (null: the root) to the link robot.tip (null: the one leaf); radius and masses unused.
+    kind: str = "paper"  # paper or urdf
+    name: Optional[str] = None  # an example-robot-data robot (jilc.model.urdf.example_robot_urdf)
+    path: Optional[str] = None  # a URDF file; replaces robot.name when given
+    base: Optional[str] = None
+    tip: Optional[str] = None
 
 
 @dataclass
@@ -102,9 +117,37 @@ class GainsConf:
 
 
 @dataclass
+class ReferenceConf:
+    """The desired trajectory q_d (docs/model.md#10-references-and-disturbances-from-config)."""
+
+    kind: str = "paper"  # paper ((3.3)), sines or waypoints
+    # sines: q_d,i = offsets_i + sum_m amplitudes_im sin(frequencies_im t + phases_im); amplitudes
+    # n lists of m (or a list of n, m = 1); frequencies [rad/s] and phases [rad] a number or that
+    # shape; offsets a number or a list of n. Default: (3.3) as sines.
+    amplitudes: Any = _value(PAPER_SINES["amplitudes"])
+    frequencies: Any = _value(PAPER_SINES["frequencies"])
+    phases: Any = _value(PAPER_SINES["phases"])
+    offsets: Any = _value(PAPER_SINES["offsets"])
+    # waypoints: the minimum-jerk spline through positions (k lists of n) at times (k, from 0,
+    # strictly increasing, the last <= sim.T), or through the rows t, q1..qn of the CSV file
+    # reference.csv (replaces times and positions). Default: (3.3) at t = 0, pi/2, .., 2 pi.
+    times: Any = _value(PAPER_WAYPOINTS["times"])
+    positions: Any = _value(PAPER_WAYPOINTS["positions"])
+    csv: Optional[str] = None
+
+
+@dataclass
 class DisturbanceConf:
     scale: float = _CAL["disturbance_scale"]  # factor on eta of (3.7)
     placement: str = _CAL["disturbance_placement"]  # torque, acceleration (A(q) eta) or output (y = q + eta)
+    kind: str = "paper"  # paper (eta of (3.7)) or sines (the keys below); disturbance=off: scale 0
+    # sines: eta_i = offsets_i + sum_m amplitudes_im sin(frequencies_im t + phases_im), shapes as
+    # reference.amplitudes (a number: the same on every joint). Default: eta_3 of (3.7),
+    # 0.5 (1 - cos 2t), on every joint.
+    amplitudes: Any = PAPER_ETA3_SINES["amplitudes"]
+    frequencies: Any = PAPER_ETA3_SINES["frequencies"]  # [rad/s]
+    phases: Any = PAPER_ETA3_SINES["phases"]  # [rad]
+    offsets: Any = PAPER_ETA3_SINES["offsets"]
 
 
 @dataclass
@@ -125,6 +168,9 @@ class IlcConf:
     # OmegaConf 2.3 cannot merge a dict into an Optional dataclass that is None.
     bounds: Any = _RUN["bounds"]
     co_margin: Optional[float] = _CAL["co_margin"]  # the default box's margin over max_t |q_d|; null: eps
+    # The default CO box (ilc.bounds null): limits = the robot's joint limits where its URDF gives
+    # them (each other joint: max_t |q_d,i| + co_margin); reference = max_t |q_d,i| + co_margin.
+    co_box: str = "limits"
     divergence_guard: float = _RUN["divergence_guard"]
 
 
@@ -162,6 +208,7 @@ class Config:
     gains: GainsConf = field(default_factory=GainsConf)
     gain_sets: List[str] = _list(PAPER_GAINS)  # names under gains.sets, or `custom`
     algorithms: List[str] = _list(["bea", "co"])  # the paper's two; `ilc` is the unconstrained baseline
+    reference: ReferenceConf = field(default_factory=ReferenceConf)
     disturbance: DisturbanceConf = field(default_factory=DisturbanceConf)
     sim: SimConf = field(default_factory=SimConf)
     ilc: IlcConf = field(default_factory=IlcConf)
