@@ -36,6 +36,7 @@ from .model import mass_matrix as mass_matrix
 from .model import paper_estimate as paper_estimate
 from .model import paper_robot as paper_robot
 from .model import validate_robot as validate_robot
+from .model import load_chain as load_chain, robot_from_urdf as robot_from_urdf
 from .results import RunData as RunData
 from .results import load as load
 from .results import load_sweep as load_sweep

@@ -24,3 +24,8 @@ from .robot import take_robot as take_robot
 from .variants import rho_on_grid as rho_on_grid
 from .variants import scale_to_rho as scale_to_rho
 from .variants import with_link_errors as with_link_errors
+from .urdf import UrdfChain as UrdfChain
+from .urdf import example_robot_urdf as example_robot_urdf
+from .urdf import load_chain as load_chain
+from .urdf import robot_from_urdf as robot_from_urdf
+from .urdf import write_urdf as write_urdf
