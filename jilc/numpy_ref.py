@@ -309,6 +309,32 @@ def disturbance_derivatives(t) -> tuple:
     return disturbance(t), d1, d2
 
 
+# The paper's signals under names that trial's and run's ``reference`` / ``disturbance``
+# arguments do not shadow.
+_paper_reference, _paper_disturbance_derivatives = reference, disturbance_derivatives
+
+
+def _signal_functions(reference, disturbance, n: int, q_max, q_min) -> tuple:
+    """(reference, disturbance derivatives) of a trial: the paper's (3.3), (3.7) by default,
+    or the given ones (e.g. jilc.model.references: a reference returns (q_d, q_d', q_d''),
+    a disturbance's ``derivatives`` (eta, eta', eta''), on NumPy times)."""
+    if reference is None:
+        if n != 3:
+            raise ValueError(f"robot/estimate: the reference (3.3) is 3-D, got n = {n}")
+        ref = _paper_reference
+    else:
+        ref = reference
+        if q_max is None or q_min is None:
+            raise ValueError("q_max, q_min: give the CO box with a reference of your own")
+    if disturbance is None:
+        if n != 3:
+            raise ValueError(f"robot/estimate: the disturbance (3.7) is 3-D, got n = {n}")
+        dist = _paper_disturbance_derivatives
+    else:
+        dist = disturbance.derivatives
+    return ref, dist
+
+
 def excursions(res: "TrialResult", eps: float, q_min, q_max) -> dict:
     """The trial's worst excursions outside the eps-hypercylinder and the CO box, from
     its recorded errors and outputs over the measured samples 0..j* (a diverged
@@ -385,6 +411,8 @@ def trial(
     mu: float = 0.005,
     divergence_guard: float = 1e6,
     placement: str = "torque",
+    reference=None,
+    disturbance=None,
 ) -> TrialResult:
     """One trial of BEA-ILC / CO-ILC / ILC, docs/model.md#4-one-trial taken literally.
 
@@ -410,7 +438,7 @@ def trial(
     h = dt_eff / substeps. For j >= j*, u_{k+1}(t_j) = u_k(t_j).
 
     Args:
-      robot, estimate: :class:`jilc.Robot` with n = 3 joints (the reference is 3-D).
+      robot, estimate: :class:`jilc.Robot` (n = 3 with the paper's reference and disturbance).
       Kp, Kv, Lp, Lv: gains, (n, n) matrices (a scalar or (n,) diagonal is accepted).
       u: (N+1, n) feed-forward u_k on the grid t_j = j dt_eff.
       dt_eff, N: the grid (T = N dt_eff).
@@ -426,6 +454,10 @@ def trial(
         the joint torque, as above), "acceleration" (added to q'') or "output" (the
         controller, the learning law and the constraints see y = q + d, y' = q' + d',
         y'' = q'' + d'', with d', d'' of :func:`disturbance_derivatives`; Ahat at y).
+      reference, disturbance: other signals than (3.3), (3.7) (then any n, and the CO box
+        must be given): ``reference(t)`` returns (q_d, q_d', q_d''), ``disturbance.derivatives(t)``
+        (eta, eta', eta''), each of shape t.shape + (n,) for NumPy times
+        (:mod:`jilc.model.references`).
 
     Returns:
       :class:`TrialResult`. Sampled states after j* are frozen at the state of
@@ -437,8 +469,9 @@ def trial(
         raise ValueError(f"algorithm: expected one of {ALGORITHMS}, got {algorithm!r}")
     true, est = _Model(robot), _Model(estimate)
     n = true.n
-    if n != 3 or est.n != 3:
-        raise ValueError(f"robot/estimate: the reference (3.3) is 3-D, got n = {n}, {est.n}")
+    if est.n != n:
+        raise ValueError(f"robot/estimate: {n} and {est.n} joints")
+    reference, disturbance_derivatives = _signal_functions(reference, disturbance, n, q_max, q_min)
     N = int(N)
     substeps = int(substeps)
     if N < 1 or substeps < 1:
@@ -611,6 +644,8 @@ def run(
     divergence_guard: float = 1e6,
     keep_trials: bool = True,
     placement: str = "torque",
+    reference=None,
+    disturbance=None,
 ) -> dict:
     """A whole learning run: trials k = 0, 1, ... with u_0 = 0 (docs/model.md#4-one-trial).
 
@@ -633,10 +668,11 @@ def run(
     if N < 1:
         raise ValueError(f"T / dt must round to >= 1 sample, got T={T}, dt={dt}")
     dt_eff = T / N
+    n = int(np.shape(robot.masses)[-1])
+    _signal_functions(reference, disturbance, n, q_max, q_min)  # a custom reference needs its box
     default_max, default_min = reference_box(eps)
     q_max = default_max if q_max is None else np.asarray(q_max, dtype=np.float64)
     q_min = default_min if q_min is None else np.asarray(q_min, dtype=np.float64)
-    n = int(np.shape(robot.masses)[-1])
     u = np.zeros((N + 1, n))
     results = []
     iterations, converged, diverged = None, False, False
@@ -646,6 +682,7 @@ def run(
             dt_eff=dt_eff, N=N, substeps=substeps, algorithm=algorithm, eps=eps,
             q_max=q_max, q_min=q_min, disturbance_scale=disturbance_scale, mu=mu,
             divergence_guard=divergence_guard, placement=placement,
+            reference=reference, disturbance=disturbance,
         )  # fmt: skip
         results.append(res)
         u_last = u

@@ -123,7 +123,8 @@ def _urdf_chain(cfg: dict):
         return _load_chain(str(path), r["base"], r["tip"], tuple(gravity.tolist()))
     except (ValueError, KeyError, OSError) as err:
         message = str(err).strip("'\"")
-        raise ConfigError(message if message.startswith(("robot.base", "robot.tip")) else f"{key}: {message}") from None
+        key = next((f"robot.{k}" for k in ("tip", "base") if f"{k} link" in message or f"{k}=" in message), key)
+        raise ConfigError(f"{key}: {message}") from None
 
 
 @functools.lru_cache(maxsize=8)
@@ -143,8 +144,8 @@ def _urdf_models(cfg: dict) -> tuple:
     chain = _urdf_chain(cfg)
     r, e = cfg["robot"], cfg["estimate"]
     n = chain.robot.n
-    friction = {f: np.broadcast_to(_array(f"robot.{f}", r[f], [(), (n,)]), (n,)).copy()
-                for f in ("viscous", "coulomb")}
+    # robot.viscous and robot.coulomb add to the URDF's <dynamics> damping and friction.
+    friction = {f: getattr(chain.robot, f) + _array(f"robot.{f}", r[f], [(), (n,)]) for f in ("viscous", "coulomb")}
     scales = {k: _array(f"estimate.{k}", e[k], [(), (n,)]) for k in ("mass_scale", "com_scale")}
     scales["inertia_scale"] = (scales["mass_scale"] if e["inertia_scale"] is None else
                                _array("estimate.inertia_scale", e["inertia_scale"], [(), (n,)]))

@@ -247,11 +247,11 @@ def waypoints(times, positions, *, n: int | None = None, prefix: str = "") -> Wa
     _finite(t, prefix + "times")
     _finite(y, prefix + "positions")
     if t[0] != 0.0:
-        raise ValueError(f"{prefix}times: must start at 0 (the trial's start), got {t[0]!r}")
+        raise ValueError(f"{prefix}times: must start at 0 (the trial's start), got {float(t[0])!r}")
     steps = np.diff(t)
     if np.any(steps <= 0):
         i = int(np.flatnonzero(steps <= 0)[0])
-        raise ValueError(f"{prefix}times: must increase strictly, got {t[i]!r} then {t[i + 1]!r}")
+        raise ValueError(f"{prefix}times: must increase strictly, got {float(t[i])!r} then {float(t[i + 1])!r}")
     ends = _interior_derivatives(steps, y)  # (k, 2, n)
     data = np.concatenate([y[:-1, None], ends[:-1], y[1:, None], ends[1:]], axis=1)  # (k-1, 6, n)
     coefficients = np.einsum("srj,sjn->srn", _hermite(steps), data)
