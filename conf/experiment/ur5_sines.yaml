@@ -8,7 +8,7 @@ defaults:
   - override /disturbance: sines
   - override /algorithm: all
 robot:
-  tip: null                 # the whole arm: shoulder_pan .. wrist_3, n = 6
+  tip: wrist_3_link         # the whole arm: shoulder_pan .. wrist_3, n = 6
 # q_d,i = offsets_i + a_i sin(w_i t + phi_i) [rad], w in rad/s (T = 2 pi: whole periods)
 reference:
   amplitudes: [0.8, 0.5, 0.6, 0.5, 0.6, 0.8]
