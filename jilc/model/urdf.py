@@ -162,7 +162,7 @@ class _Tree:
             link = self.parent[link].parent
         return joints[::-1]
 
-    def rigid_members(self, link, stop, locked, where):
+    def rigid_members(self, link, stop, locked):
         """(link, transform from ``link``'s frame) of every link that moves with ``link``.
 
         Children through fixed joints belong to it; ``stop`` (the chain's next joint)
@@ -181,7 +181,8 @@ class _Tree:
                     continue
                 if j.type != "fixed" and not locked:
                     _fail(self.path, f"link {name} branches off the chain at joint {j.name} ({j.type}) "
-                          f"between base and tip; only fixed joints may branch off {where}")
+                          "between base and tip; only fixed joints may branch off a link that a later "
+                          "joint of the chain moves")
                 todo.append((j.child, T @ _origin(j)))
         return out
 
@@ -217,8 +218,12 @@ def _merge(parts):
     return mass, com, inertia
 
 
-def _number(value, default=0.0) -> float:
-    return default if value is None else float(value)
+def _number(path, joint, value) -> float:
+    """A ``<dynamics>`` attribute (yourdfpy keeps them as strings), 0 when absent."""
+    try:
+        return 0.0 if value is None else float(value)
+    except ValueError:
+        _fail(path, f"joint {joint.name}: <dynamics> value {value!r} is not a number")
 
 
 def load_chain(path, base: str | None = None, tip: str | None = None,
@@ -245,6 +250,9 @@ def load_chain(path, base: str | None = None, tip: str | None = None,
       ValueError: one line naming the joint or link of a structure jilc does not model.
     """
     path = pathlib.Path(path)
+    gravity = np.asarray(gravity, dtype=np.float64)
+    if gravity.shape != (3,) or not np.all(np.isfinite(gravity)):
+        raise ValueError(f"gravity: expected 3 finite numbers, got {gravity.tolist()}")
     parsed, with_axis = _parse(path)
     tree = _Tree(path, parsed)
     if base is None:
@@ -294,8 +302,7 @@ def load_chain(path, base: str | None = None, tip: str | None = None,
         axes.append(R @ (axis if norm == 1.0 else axis / norm))
         last = i == n - 1
         stop = None if last else path_joints[chain[i + 1]]
-        members = tree.rigid_members(joint.child, stop, locked=last,
-                                     where="a link that a later joint of the chain moves")
+        members = tree.rigid_members(joint.child, stop, locked=last)
         parts = []
         for name, T_link in members:
             part = _inertial(path, tree.links[name])
@@ -315,8 +322,11 @@ def load_chain(path, base: str | None = None, tip: str | None = None,
         coms.append(R @ c)
         inertias.append(R @ I @ R.T)
         dyn = joint.dynamics
-        viscous.append(_number(dyn.damping) if dyn is not None else 0.0)
-        coulomb.append(_number(dyn.friction) if dyn is not None else 0.0)
+        friction = [_number(path, joint, getattr(dyn, key, None)) for key in ("damping", "friction")]
+        if not all(np.isfinite(f) and f >= 0 for f in friction):
+            _fail(path, f"joint {joint.name}: <dynamics> damping and friction must be >= 0")
+        viscous.append(friction[0])
+        coulomb.append(friction[1])
         lim = joint.limit
         if joint.type == "revolute" and lim is not None and lim.lower is not None and lim.upper is not None:
             lo, hi = float(lim.lower), float(lim.upper)
@@ -332,12 +342,9 @@ def load_chain(path, base: str | None = None, tip: str | None = None,
     links.append(R @ transform(prev, len(path_joints) - 1)[:3, 3])
     robot = Robot(
         axes=np.asarray(axes), links=np.asarray(links), masses=np.asarray(masses), coms=np.asarray(coms),
-        inertias=np.asarray(inertias), gravity=np.asarray(gravity, dtype=np.float64).reshape(3),
+        inertias=np.asarray(inertias), gravity=gravity,
         viscous=np.asarray(viscous), coulomb=np.asarray(coulomb),
     )
-    for j, v, c in zip(chain, viscous, coulomb):
-        if v < 0 or c < 0:
-            _fail(path, f"joint {path_joints[j].name}: <dynamics> damping and friction must be >= 0")
     validate_robot(robot, name=f"{path.name} robot")
     limited = all(lo is not None for lo in lower)
     return UrdfChain(
