@@ -44,6 +44,8 @@ def test_preset_is_the_ur5_arm_on_sines_inside_its_limits_with_the_urdf_box():
     np.testing.assert_array_equal(exp.kwargs["bounds"][0], lower)  # the URDF's limits are the CO box
     np.testing.assert_array_equal(exp.kwargs["bounds"][1], upper)
     assert exp.kwargs["co_margin"] is None and exp.kwargs["disturbance_placement"] == "acceleration"
+    assert cfg["ilc"]["co_margin"] is None and (exp.kwargs["eps"], exp.kwargs["mu"]) == (0.3, 0.005)
+    assert math.isclose(exp.robot.masses.max(), 8.393)  # the upper arm (README)
     ref = exp.kwargs["reference"]
     assert isinstance(ref, Sines) and ref.n == 6
     # |q_d,i| <= |offset_i| + sum_m |a_im|: inside the limits with room to spare
@@ -89,10 +91,17 @@ def test_robot_urdf_alone_is_the_ur5_to_its_forearm_and_co_box_reference_drops_t
     (["robot=urdf", "robot.tip=null"], r"estimate.mass_scale: expected a number or a list of 6"),
     (PRESET + ["reference=paper"], r"reference.kind: the paper's q_d \(3.3\) has 3 joints, the robot 6"),
     (PRESET + ["disturbance=paper"], r"disturbance.kind: the paper's eta \(3.7\) has 3 joints, the robot 6"),
+    (["robot=urdf", "robot.tip=null", "estimate.mass_scale=1.2", "estimate.com_scale=1.0", "estimate.inertia_scale=null",
+      "estimate.target_rho=0.5"], r"estimate.target_rho: a search over 12\^6 angles"),
 ])
 def test_bad_urdf_values_are_one_line_errors_naming_the_key(overrides, message):
     with pytest.raises(ConfigError, match="^" + message):
         build_experiment(_compose(overrides))
+
+
+def test_no_disturbance_on_six_joints_is_the_papers_kind_at_scale_zero():
+    eta = build_experiment(_compose(PRESET + ["disturbance=paper", "disturbance.scale=0"])).kwargs["disturbance"]
+    assert eta(np.linspace(0.0, 7.0, 11)).shape == (11, 6) and not np.any(eta(np.linspace(0.0, 7.0, 11)))
 
 
 def test_preset_runs_end_to_end_and_every_run_converges(tmp_path):
@@ -104,7 +113,12 @@ def test_preset_runs_end_to_end_and_every_run_converges(tmp_path):
                                                               for a in ("bea", "co", "ilc")]
     assert all(r["converged"] and not r["diverged"] for r in runs)
     assert all(max(r["final_max_abs_error"]) < cfg["ilc"]["mu"] and len(r["final_max_abs_error"]) == 6 for r in runs)
-    assert [r["iterations"] for r in runs] == UR5_ITERATIONS  # the README's table
+    # the README's table
+    assert [(r["iterations"], r["cut_trials"]) for r in runs] == [(k, c) for k, c in UR5_TABLE]
+    np.testing.assert_allclose([r["final_max_abs_error"] for r in runs], UR5_FINAL_ERRORS, rtol=5e-3)
+    assert runs[0]["stop_times"][0] < cfg["sim"]["T"] - 0.1  # BEA's eps cuts set 1's first trial
+    for co, ilc in ((runs[1], runs[2]), (runs[4], runs[5])):  # CO never cuts: it runs as ILC does
+        assert co["final_max_abs_error"] == ilc["final_max_abs_error"] and co["iterations"] == ilc["iterations"]
     assert json.loads((tmp_path / "summary.json").read_text())["runs"] == runs
     for name in ("final_tracking.png", "error_norm.png", "iteration_duration.png", "stop_joints.png",
                  "excursions.png", "trajectories_0.png"):
@@ -112,4 +126,13 @@ def test_preset_runs_end_to_end_and_every_run_converges(tmp_path):
     assert math.isnan(summary["rho"])
 
 
-UR5_ITERATIONS = [7, 5, 5, 8, 8, 8]  # BEA, CO, ILC x (ur5_set1, ur5_set2) at dt = 1e-3 (README)
+# (iterations, cut trials) and final max |e_i| of BEA, CO, ILC x (ur5_set1, ur5_set2) at dt = 1e-3 (README)
+UR5_TABLE = [(7, 1), (5, 0), (5, 0), (8, 0), (8, 0), (8, 0)]
+UR5_FINAL_ERRORS = [
+    (2.62e-04, 2.25e-03, 3.24e-03, 2.11e-03, 2.58e-04, 2.26e-04),
+    (3.33e-04, 2.37e-03, 4.82e-03, 3.44e-03, 3.90e-04, 3.55e-04),
+    (3.33e-04, 2.37e-03, 4.82e-03, 3.44e-03, 3.90e-04, 3.55e-04),
+    (4.86e-04, 4.39e-03, 4.24e-03, 4.94e-03, 5.50e-04, 6.71e-04),
+    (4.86e-04, 4.39e-03, 4.24e-03, 4.94e-03, 5.50e-04, 6.71e-04),
+    (4.86e-04, 4.39e-03, 4.24e-03, 4.94e-03, 5.50e-04, 6.71e-04),
+]

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from ..engine.batch import check_positive_int, default_bounds, prepare
+from ..engine.batch import check_positive_int, prepare
 from ..engine.gains import GAIN_FIELDS, Gains, stack_gains
 from ..engine.memory import check_memory
 from ..model.reference import desired, disturbance
@@ -155,24 +155,25 @@ def _urdf_models(cfg: dict) -> tuple:
         estimate = with_link_errors(robot, **scales)
         validate_robot(estimate, "estimate")
         if e["target_rho"] is not None:
-            estimate = _to_rho(robot, estimate, e["target_rho"])
+            if n > 4:  # scale_to_rho bisects rho on a grid of 12^n angles
+                raise ConfigError(f"estimate.target_rho: a search over 12^{n} angles per step; give the "
+                                  "errors themselves for n > 4")
+            estimate = _to_rho(robot, estimate, e["target_rho"], scales)
     except ValueError as err:
+        if isinstance(err, ConfigError):
+            raise
         name = argument_name(err) or ""
         raise (ConfigError(f"estimate.{err}") if name.split(".")[0] in scales else config_error(err)) from None
     return robot, estimate
 
 
-def _joint_limits(cfg: dict, n: int) -> tuple | None:
-    """(lower, upper) (n,) of the URDF's joint limits, NaN where a joint has none; None for
-    the paper's arm or a URDF without limits."""
+def _joint_limits(cfg: dict) -> tuple | None:
+    """(lower, upper) (n,) of the URDF's joint limits; None for the paper's arm or a chain
+    with a joint without them (:class:`jilc.model.urdf.UrdfChain`)."""
     if cfg["robot"]["kind"] != "urdf":
         return None
     chain = _urdf_chain(cfg)
-    if chain.lower is None or chain.upper is None:
-        return None
-    lower, upper = (np.where(np.isfinite(x), x, np.nan) for x in
-                    (np.asarray(chain.lower, np.float64), np.asarray(chain.upper, np.float64)))
-    return (lower, upper) if np.any(np.isfinite(lower) | np.isfinite(upper)) else None
+    return None if chain.lower is None or chain.upper is None else (chain.lower, chain.upper)
 
 
 def _signals(cfg: dict, n: int) -> tuple:
@@ -197,9 +198,11 @@ def _signals(cfg: dict, n: int) -> tuple:
                                  f"the trial's end sim.T = {cfg['sim']['T']:g}; set sim.T")
         if _choice("disturbance.kind", dist["kind"], DISTURBANCE_KINDS) == "paper":
             eta = disturbance
-            if n != 3:
+            if n != 3 and dist["scale"] == 0.0:  # disturbance=off: no eta, on any robot
+                eta = sines(0.0, 0.0, n=n, disturbance=True)
+            elif n != 3:
                 raise ValueError(f"disturbance.kind: the paper's eta (3.7) has 3 joints, the robot {n}; "
-                                 "use disturbance=sines or disturbance=off")
+                                 "use disturbance=sines or disturbance.scale=0")
         else:
             eta = sines(dist["amplitudes"], dist["frequencies"], dist["phases"], dist["offsets"],
                         n=n, prefix="disturbance.", disturbance=True)
@@ -208,39 +211,27 @@ def _signals(cfg: dict, n: int) -> tuple:
     return reference, eta
 
 
-def _check_inside_limits(reference, limits, T: float, names=None) -> None:
+def _check_inside_limits(reference, limits, T: float) -> None:
     """The reference stays strictly inside the robot's joint limits over [0, T]."""
     if limits is None:
         return
     t = np.linspace(0.0, T, 20_001)
     q = np.asarray(reference(t)[0], dtype=np.float64)
     for i, (lo, hi) in enumerate(zip(*limits)):
-        below, above = np.isfinite(lo) and q[:, i].min() <= lo, np.isfinite(hi) and q[:, i].max() >= hi
+        below, above = q[:, i].min() <= lo, q[:, i].max() >= hi
         if below or above:
             j = int(np.argmin(q[:, i]) if below else np.argmax(q[:, i]))
-            joint = f"joint {i + 1}" + (f" ({names[i]})" if names else "")
-            raise ConfigError(f"reference: q_d of {joint} reaches {q[j, i]:.6g} at t = {t[j]:.4g}, outside "
+            raise ConfigError(f"reference: q_d of joint {i + 1} reaches {q[j, i]:.6g} at t = {t[j]:.4g}, outside "
                               f"its URDF limits [{lo:.6g}, {hi:.6g}]")
 
 
-def _limit_box(cfg: dict, reference, limits) -> tuple:
-    """ilc.co_box=limits: the URDF's limits; a joint without them max_t |q_d,i| + margin."""
-    ilc = cfg["ilc"]
-    margin = ilc["eps"] if ilc["co_margin"] is None else ilc["co_margin"]
-    try:
-        q_min, q_max = default_bounds(margin, cfg["sim"]["T"], reference=reference)
-    except (ValueError, TypeError) as err:
-        raise config_error(err) from None
-    lower, upper = limits
-    return np.where(np.isnan(lower), q_min, lower), np.where(np.isnan(upper), q_max, upper)
-
-
-def _to_rho(robot, estimate, target):
-    """``estimate`` with its per-link errors relative to ``robot`` scaled to rho = ``target``."""
+def _to_rho(robot, estimate, target, factors=None):
+    """``estimate`` with its per-link errors relative to ``robot`` (``factors``, or read off
+    the two) scaled to rho = ``target``."""
     from ..model.robot import take_robot
     from ..model.variants import scale_to_rho
 
-    factors = dict(mass_scale=estimate.masses / robot.masses,
+    factors = factors or dict(mass_scale=estimate.masses / robot.masses,
                    com_scale=np.linalg.norm(estimate.coms, axis=-1) / np.linalg.norm(robot.coms, axis=-1),
                    inertia_scale=np.trace(estimate.inertias, axis1=-2, axis2=-1)
                    / np.trace(robot.inertias, axis1=-2, axis2=-1))
@@ -305,7 +296,7 @@ def _run_kwargs(cfg: dict, n: int = 3, limits=None) -> dict:
     """run_ilc's keyword arguments from sim, ilc, reference and disturbance (values unchecked).
 
     The CO box: ilc.bounds when given; else, with ilc.co_box=limits, the robot's URDF joint
-    limits (``limits``) where present; else max_t |q_d,i| + ilc.co_margin (the engine's default).
+    limits (``limits``) when present; else max_t |q_d,i| + ilc.co_margin (the engine's default).
     """
     sim, ilc = cfg["sim"], cfg["ilc"]
     reference, eta = _signals(cfg, n)
@@ -313,7 +304,7 @@ def _run_kwargs(cfg: dict, n: int = 3, limits=None) -> dict:
     if limits is not None:
         _check_inside_limits(reference, limits, sim["T"])
         if bounds is None and co_box == "limits":
-            bounds = _limit_box(cfg, reference, limits)
+            bounds = limits
     return dict(dt=sim["dt"], substeps=sim["substeps"], max_iterations=ilc["max_iterations"],
                 eps=ilc["eps"], mu=ilc["mu"], bounds=bounds,
                 disturbance_scale=cfg["disturbance"]["scale"], T=sim["T"],
@@ -360,7 +351,7 @@ def build_experiment(cfg: dict) -> Experiment:
     robot, estimate = _models(cfg)
     n = robot.n
     algorithms = list(cfg["algorithms"])
-    kwargs = _run_kwargs(cfg, n, _joint_limits(cfg, n))
+    kwargs = _run_kwargs(cfg, n, _joint_limits(cfg))
     fb, lr = cfg["gains"]["feedback_scale"], cfg["gains"]["learning_scale"]
     if cfg["grid"]["enabled"]:
         return _grid_experiment(cfg, robot, estimate, algorithms, kwargs, fb, lr)

@@ -168,8 +168,8 @@ class IlcConf:
     # OmegaConf 2.3 cannot merge a dict into an Optional dataclass that is None.
     bounds: Any = _RUN["bounds"]
     co_margin: Optional[float] = _CAL["co_margin"]  # the default box's margin over max_t |q_d|; null: eps
-    # The default CO box (ilc.bounds null): limits = the robot's joint limits where its URDF gives
-    # them (each other joint: max_t |q_d,i| + co_margin); reference = max_t |q_d,i| + co_margin.
+    # The default CO box (ilc.bounds null): limits = the robot's joint limits when its URDF gives
+    # them for every joint of the chain (else as reference); reference = max_t |q_d,i| + co_margin.
     co_box: str = "limits"
     divergence_guard: float = _RUN["divergence_guard"]
 
