@@ -120,7 +120,7 @@ def _urdf_chain(cfg: dict):
     else:
         raise ConfigError("robot.path: robot=urdf needs robot.path (a URDF file) or robot.name (e.g. ur5)")
     try:
-        return _load_chain(str(path), r["base"], r["tip"], tuple(gravity.tolist()))
+        return _load_chain(str(path), path.stat().st_mtime_ns, r["base"], r["tip"], tuple(gravity.tolist()))
     except (ValueError, KeyError, OSError) as err:
         message = str(err).strip("'\"")
         key = next((f"robot.{k}" for k in ("tip", "base") if f"{k} link" in message or f"{k}=" in message), key)
@@ -128,8 +128,8 @@ def _urdf_chain(cfg: dict):
 
 
 @functools.lru_cache(maxsize=8)
-def _load_chain(path: str, base, tip, gravity: tuple):
-    """One parse per URDF and chain in a process (build_experiment asks for it twice)."""
+def _load_chain(path: str, mtime_ns: int, base, tip, gravity: tuple):
+    """One parse per URDF file version and chain in a process (build_experiment asks twice)."""
     from ..model.urdf import load_chain
 
     return load_chain(path, base=base, tip=tip, gravity=gravity)

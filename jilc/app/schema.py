@@ -4,8 +4,9 @@ Every default of the config is set here, once, and taken from the Python object 
 holds it: the gain sets from :data:`jilc.engine.gains.PAPER_GAINS`, the paper's
 masses and gravity from :mod:`jilc.model.robot`, the unknowns of the model (link
 radius, the estimate's errors, the CO margin, the disturbance's placement and scale)
-from the calibrated variant :data:`jilc.model.calibrated.CALIBRATED`, the simulation
-and ILC settings from the defaults of :func:`jilc.run_ilc`; the app's own defaults (output,
+from the calibrated variant :data:`jilc.model.calibrated.CALIBRATED`, the sines and
+waypoints of ``reference`` and ``disturbance`` from :mod:`jilc.model.references` ((3.3)
+and eta_3 of (3.7) written in their forms), the simulation and ILC settings from the defaults of :func:`jilc.run_ilc`; the app's own defaults (output,
 grid, gain scales, algorithms) are set here too. Why Python and not yaml: these numbers are facts of the Python API, which notebooks
 use without Hydra; stating them again in conf/ would let the two drift apart. So the
 yaml files of conf/ hold no default, only comments and the values of the options that
