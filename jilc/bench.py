@@ -58,41 +58,75 @@ def _variant_models(B: int):
     return robots, with_link_errors(robots, f(), rng.uniform(0.8, 1.2, (B, 3)), f())
 
 
+def _ur5_batch(B: int) -> tuple:
+    """The ``+experiment=ur5_sines`` preset's arm (n = 6, the Cholesky path), estimate,
+    reference and disturbance; its gain sets and algorithms cycled over B runs."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    import jilc
+    from jilc.app.experiment import build_experiment
+    from jilc.app.paths import CONFIG_DIR, ROOT
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["+experiment=ur5_sines", f"hydra.searchpath=[file://{ROOT}]"])
+    exp = build_experiment(OmegaConf.to_container(cfg, resolve=True))
+    runs = [b % exp.batch for b in range(B)]
+    gains = jilc.stack_gains([jilc.Gains(*[np.asarray(x)[r] for x in exp.gains]) for r in runs])
+    kwargs = {k: exp.kwargs[k] for k in ("reference", "disturbance", "disturbance_placement") if k in exp.kwargs}
+    return exp.robot, exp.estimate, gains, [exp.algorithms[r] for r in runs], kwargs
+
+
 def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: int | None = None,
-              dtype: str = "float64", iterations: int = 1, variants: bool = False) -> dict:
+              dtype: str = "float64", iterations: int = 1, variants: bool = False,
+              pipeline: int | None = None, arm: str = "paper") -> dict:
     """Time batched ILC iterations of B runs; returns a result row.
 
     Each repeat runs ``iterations`` consecutive iterations from u_0 = 0, feeding
     u_{k+1} back as the next u_k; the row reports the best repeat's mean seconds per
-    iteration.
+    iteration. A small batch runs as run_ilc runs it: ``pipeline`` trials per call
+    (default :func:`jilc.engine.loop.pipeline_width`), each call counting as that
+    many iterations (a repeat then runs at least one call).
     """
     import jax
 
     import jilc
     from jilc.engine.batch import prepare
-    from jilc.engine.loop import _iteration
+    from jilc.engine.loop import _iteration, pipeline_width
     from jilc.engine.parallel import Placement, choose_devices
+    from jilc.engine.pipeline import pipelined_iterations
 
-    robot, estimate = _variant_models(B) if variants else (jilc.paper_robot(), jilc.paper_estimate())
-    gains, algos = _batch(B)
+    extra = {}
+    if arm == "ur5":
+        robot, estimate, gains, algos, extra = _ur5_batch(B)
+    else:
+        robot, estimate = _variant_models(B) if variants else (jilc.paper_robot(), jilc.paper_estimate())
+        gains, algos = _batch(B)
     # eps (and so the CO box) so wide that no trial is cut: every run computes all
     # N + 1 samples, and the trial's early termination cannot inflate the count.
-    batch = prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps, eps=1e3, dtype=dtype)
+    batch = prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps, eps=1e3, dtype=dtype,
+                    co_margin=1e3, **extra)
     st = batch.st
     N = st.N
     place = Placement(B, choose_devices(B, devices))
     p = place.put_tree(batch.p)
     active = place.put(np.ones((B,), bool), fill=False)
+    P = pipeline_width(B, place.devices, 0) if pipeline is None else pipeline
+    calls = max(1, math.ceil(iterations / P))
 
     def fresh_u():
         return tuple(place.zeros((st.samples, B), dtype) for _ in range(st.n))
 
     t0 = time.perf_counter()
-    lowered = _iteration.lower(st, p, fresh_u(), active, False)
-    compiled = lowered.compile()
+    if P == 1:
+        compiled = _iteration.lower(st, p, fresh_u(), active, False).compile()
+        call = lambda u: compiled(p, u, active, False)
+    else:  # no run stops: every call's P trials are all counted
+        compiled = pipelined_iterations.lower(st, P, p, fresh_u(), active, 2 ** 30).compile()
+        call = lambda u: compiled(p, u, active, 2 ** 30)
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    out = compiled(p, fresh_u(), active, False)
+    out = call(fresh_u())
     jax.block_until_ready(out)
     # short calls are repeated for at least a second in all (best of them is kept)
     repeat = max(repeat, min(50, math.ceil(1.0 / max(time.perf_counter() - t0, 1e-3))))
@@ -102,20 +136,21 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
         u = fresh_u()
         jax.block_until_ready(u)
         t0 = time.perf_counter()
-        for _ in range(iterations):
-            out = compiled(p, u, active, False)
+        for _ in range(calls):
+            out = call(u)
             u = out[0]  # u_{k+1} is the next trial's u_k (the old one was donated)
             j_stars.append(out[1].j_star)
         jax.block_until_ready(out)
-        best = min(best, (time.perf_counter() - t0) / iterations)
+        best = min(best, (time.perf_counter() - t0) / (calls * P))
     del out, u
     cut = max(int(np.sum(place.take(j) != N + 1)) for j in j_stars)
     if cut:
         raise RuntimeError(f"bench: {cut} of {B} trials were cut; the count would be wrong")
     steps = B * (N + 1)
-    return dict(impl="jax-variants" if variants else "jax", batch=B, dt=dt, substeps=substeps, dtype=dtype,
+    impl = "jax-variants" if variants else ("jax-ur5" if arm == "ur5" else "jax")
+    return dict(impl=impl, batch=B, n=st.n, dt=dt, substeps=substeps, dtype=dtype,
                 devices=place.devices, trial_steps_per_s=steps / best,
-                s_per_iteration=best, compile_s=compile_s, iterations=iterations)
+                s_per_iteration=best, compile_s=compile_s, iterations=calls * P, pipeline=P)
 
 
 def bench_forward_dynamics(B: int = 1024, repeat: int = 20) -> float:
@@ -318,6 +353,11 @@ def main(argv=None) -> int:
     parser.add_argument("--numpy-peer-samples", type=int, default=2000,
                         help="the NumPy peer is timed on min(this, max(100, "
                              f"{NUMPY_PEER_STEPS} / B)) samples, extrapolated per trial-step")
+    parser.add_argument("--pipeline", type=int, default=None,
+                        help="trials per compiled call (default: run_ilc's choice, 8 // B for batches "
+                             "of <= 4 runs on one device; 1: one trial per call)")
+    parser.add_argument("--ur5-batch", type=int, nargs="*", default=[6],
+                        help="batches of the +experiment=ur5_sines arm (n = 6; needs .[robots])")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
     import jax
@@ -335,11 +375,20 @@ def main(argv=None) -> int:
         if args.devices is None and B == max(args.batch) and len(jax.devices()) > 1 and B >= 64:
             counts = [1, None]
         for devices, dtype in [(d, t) for t in args.dtype for d in counts]:
-            row = bench_jax(B, args.dt, args.substeps, args.repeat, devices, dtype, args.iterations)
+            row = bench_jax(B, args.dt, args.substeps, args.repeat, devices, dtype, args.iterations,
+                            pipeline=args.pipeline)
             results.append(row)
             print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps} {dtype} devices={row['devices']}: "
                   f"{row['trial_steps_per_s']:.3e} trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, "
-                  f"compile {row['compile_s']:.1f} s", file=sys.stderr)
+                  f"compile {row['compile_s']:.1f} s" + (f", {row['pipeline']} trials per call" if row["pipeline"] > 1
+                                                         else ""), file=sys.stderr)
+    for B in args.ur5_batch:
+        row = bench_jax(B, args.dt, args.substeps, args.repeat, None, "float64", args.iterations,
+                        pipeline=args.pipeline, arm="ur5")
+        results.append(row)
+        print(f"jax   B={B:5d} UR5 arm n={row['n']} devices={row['devices']}: {row['trial_steps_per_s']:.3e} "
+              f"trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, compile {row['compile_s']:.1f} s",
+              file=sys.stderr)
     for B in args.variant_batch:
         row = bench_jax(B, args.dt, args.substeps, args.repeat, None, "float64", args.iterations, variants=True)
         results.append(row)
@@ -349,7 +398,8 @@ def main(argv=None) -> int:
         print(f"jax   B={B:5d} model variants devices={row['devices']}: {row['trial_steps_per_s']:.3e} "
               f"trial-steps/s, compile {row['compile_s']:.1f} s{ratio}", file=sys.stderr)
     if args.single_dt:
-        row = bench_jax(1, args.single_dt, 1, max(1, args.repeat - 1), iterations=args.iterations)
+        row = bench_jax(1, args.single_dt, 1, max(1, args.repeat - 1), iterations=args.iterations,
+                        pipeline=args.pipeline)
         results.append(row)
         print(f"jax   B=1 dt={args.single_dt:g}: {row['s_per_iteration']:.3f} s per ILC iteration",
               file=sys.stderr)
