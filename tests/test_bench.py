@@ -13,7 +13,7 @@ def test_bench_json_schema():
     proc = subprocess.run(
         [sys.executable, "-m", "jilc.bench", "--batch", "2", "--dt", "0.01", "--single-dt", "0",
          "--paper-dt", "0", "--numpy-batch", "2", "--variant-batch", "2", "--repeat", "1", "--iterations", "2",
-         "--numpy-peer-samples", "100", "--json"],
+         "--numpy-peer-samples", "100", "--ur5-batch", "--json"],
         capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -26,8 +26,8 @@ def test_bench_json_schema():
         assert set(r) >= {"impl", "batch", "dt", "substeps", "dtype", "devices", "trial_steps_per_s",
                           "s_per_iteration", "compile_s"}
         assert r["trial_steps_per_s"] > 0 and r["batch"] == 2
-        if r["impl"] == "jax":
-            assert r["iterations"] == 2
+        if r["impl"] == "jax":  # a batch of 2: run_ilc's 4 pipelined trials per call, one call
+            assert r["pipeline"] == 4 and r["iterations"] == 4
     rows = {r["impl"]: r for r in out["results"]}
     N = round(2 * math.pi / 0.01)
     # The NumPy peer: timed on the first 100 samples, extrapolated to the N + 1 per trial-step.
@@ -61,3 +61,15 @@ def test_numpy_peer_prefix():
     assert numpy_peer_samples(4096, 1e-3) == 100
     assert numpy_peer_samples(1, 0.01) == 628  # a trial shorter than the cap: all of it
     assert numpy_peer_samples(1, 1e-5, cap=500) == 500
+
+
+def test_ur5_row_runs_the_preset_arm():
+    """The n = 6 row's batch: the +experiment=ur5_sines arm, its two gain sets and three
+    algorithms cycled over the batch (its timing is the bench's; no compile here)."""
+    from jilc.bench import _ur5_batch
+
+    robot, estimate, gains, algos, kwargs = _ur5_batch(8)
+    assert robot.n == estimate.n == 6
+    assert algos == ["bea", "co", "ilc", "bea", "co", "ilc", "bea", "co"]
+    assert gains.Kp.shape == (8, 6, 6)
+    assert set(kwargs) >= {"reference", "disturbance"}
