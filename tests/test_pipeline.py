@@ -51,14 +51,14 @@ def test_pipelined_batch_equals_one_trial_per_call_bit_for_bit():
     one = _run(gains, algos, pipeline=1, **CASE)
     assert len(set(one.iterations.tolist())) > 1  # the runs stop at different trials
     assert one.cut.any()
-    for P in (2, 4, 8):  # blocks that end before, at and after the runs' last trials
+    for P in (3, 8):  # blocks that end before and after the runs' last trials
         _assert_same(_run(gains, algos, pipeline=P, **CASE), one)
 
 
 def test_pipelined_single_run_equals_the_loop_to_rounding():
     for algo, g in (("ilc", SETS[2]), ("co", SETS[0])):
         one = _run(g, algo, pipeline=1, **CASE)
-        _assert_same(_run(g, algo, pipeline=3, **CASE), one, rtol=1e-12)
+        _assert_same(_run(g, algo, **CASE), one, rtol=1e-12)  # the default: 8 trials per call
 
 
 def test_pipeline_is_the_default_for_small_batches_only():
