@@ -3,6 +3,7 @@
 
 import re
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -10,6 +11,7 @@ import jilc
 from jilc.engine.batch import prepare
 from jilc.engine.loop import _iteration
 from jilc.engine.parallel import Placement, choose_devices
+from jilc.engine.pipeline import pipelined_iterations
 
 # Ops of an HLO computation that are not kernels (no work of their own at run time).
 NOT_KERNELS = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
@@ -29,16 +31,8 @@ def _computations(text: str) -> dict:
     return out
 
 
-def kernels_per_sample(B: int) -> int:
-    """Kernels of the innermost loop body (one sample) of the compiled batched iteration."""
-    names = ("set1", "set2", "set3")
-    gains = jilc.stack_gains([jilc.paper_gains(names[b % 3]) for b in range(B)])
-    algos = ["bea" if b % 2 == 0 else "co" for b in range(B)]
-    batch = prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=1e-2, eps=1e3)
-    place = Placement(B, choose_devices(B, None))
-    u = tuple(place.zeros((batch.st.samples, B), "float64") for _ in range(3))
-    active = place.put(np.ones((B,), bool), fill=False)
-    text = _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text()
+def _inner_kernels(text: str) -> int:
+    """Kernels of the innermost loop body (one sample) of a compiled program."""
     comps = _computations(text)
     bodies = re.findall(r"while\(.*?body=%([\w.\-]+)", text)
     inner = [b for b in bodies if not any(" while(" in line for line in comps[b])]
@@ -47,6 +41,37 @@ def kernels_per_sample(B: int) -> int:
     return sum(1 for m in ops if m and m.group(1) not in NOT_KERNELS)
 
 
+def _paper_batch(B: int):
+    names = ("set1", "set2", "set3")
+    gains = jilc.stack_gains([jilc.paper_gains(names[b % 3]) for b in range(B)])
+    algos = ["bea" if b % 2 == 0 else "co" for b in range(B)]
+    return prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=1e-2, eps=1e3)
+
+
+def pipelined_kernels_per_sample(B: int, P: int) -> int:
+    """Kernels of one step of the pipelined call (P trials of B runs, engine/pipeline.py)."""
+    batch = _paper_batch(B)
+    u = tuple(jnp.zeros((batch.st.samples, B)) for _ in range(3))
+    text = pipelined_iterations.lower(batch.st, P, batch.p, u, jnp.ones((B,), bool), 10).compile().as_text()
+    return _inner_kernels(text)
+
+
+def kernels_per_sample(B: int) -> int:
+    """Kernels of the innermost loop body (one sample) of the compiled batched iteration."""
+    batch = _paper_batch(B)
+    place = Placement(B, choose_devices(B, None))
+    u = tuple(place.zeros((batch.st.samples, B), "float64") for _ in range(3))
+    active = place.put(np.ones((B,), bool), fill=False)
+    return _inner_kernels(_iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text())
+
+
 @pytest.mark.parametrize("B,expected", [(1, 27), (64, 26)])
 def test_kernels_per_sample_as_the_readme_states(B, expected):
     assert kernels_per_sample(B) == expected
+
+
+def test_pipelined_step_costs_the_kernels_of_one_sample_plus_its_u_handoff():
+    """8 trials of one run per call: one step is one sample of 8 runs, with 29 kernels
+    (the single trial's 27, plus one concatenate per joint that hands trial p - 1's
+    u over to trial p, less the per-sample dynamic slice of u)."""
+    assert pipelined_kernels_per_sample(1, 8) == 29
