@@ -83,7 +83,7 @@ def _parse(path: pathlib.Path):
     try:
         root = etree.parse(str(path)).getroot()
     except etree.XMLSyntaxError as e:
-        _fail(path, f"not well-formed XML: {e}")
+        _fail(path, f"not well-formed XML: {' '.join(str(e).split())}")
     if root.tag != "robot":
         _fail(path, f"the root element is <{root.tag}>, not <robot>")
     with_axis = set(root.xpath("joint[axis]/@name"))
