@@ -15,7 +15,8 @@ from .errors import config_error
 from .experiment import Experiment, build_experiment
 from .schema import typed_config
 
-__all__ = ["MAX_TRAJECTORY_RUNS", "run_job", "grid_rows"]
+__all__ = ["MAX_TRAJECTORY_RUNS", "COMPLETE", "run_job", "plan_job", "run_engine", "write_job", "job_rho",
+           "trajectory_every", "checkpointer", "grid_rows"]
 
 log = logging.getLogger("jilc")
 
@@ -49,41 +50,87 @@ def run_job(cfg: dict, outdir) -> dict:
     histories) is saved atomically to ``checkpoint.npz``. With ``resume=true`` a job
     whose results are complete is skipped, and an interrupted one continues from its
     checkpoint. summary.json is written last; the checkpoint is removed after it.
+    (The batching launcher, hydra_plugins/jilc_batched_launcher, runs the same steps
+    with one engine call for many jobs: :func:`plan_job`, :func:`run_engine`,
+    :func:`write_job`.)
     """
-    from ..model.contraction import contraction_factor
+    outdir = Path(outdir)
+    cfg, exp, state = plan_job(cfg, outdir)
+    if state is COMPLETE:
+        print(f"complete, skipped: {outdir}")
+        return load(outdir).summary
+    if state is not None:
+        log.info("resuming %s at iteration %d", outdir, int(state["next_k"]))
+    return write_job(cfg, exp, run_engine(cfg, exp, outdir, state), outdir)
 
+
+COMPLETE = "complete"  # plan_job's state of a job whose results are complete (resume=true)
+
+
+def plan_job(cfg: dict, outdir) -> tuple:
+    """``(typed config, Experiment, state)`` of a job: ``state`` is :data:`COMPLETE`
+    (resume=true and summary.json is there), the checkpoint to resume from, or None.
+    Raises :class:`ConfigError`; writes nothing."""
     outdir = Path(outdir)
     cfg = typed_config(cfg)
     exp = build_experiment(cfg)
-    out = cfg["output"]
     if cfg["resume"] and (outdir / SUMMARY).is_file():
-        print(f"complete, skipped: {outdir}")
-        return load(outdir).summary
-    fp, path = ckpt.fingerprint(cfg), outdir / ckpt.CHECKPOINT
-    state = ckpt.load(path, fp) if cfg["resume"] and path.is_file() else None
-    if state is not None:
-        log.info("resuming %s at iteration %d", outdir, int(state["next_k"]))
-    every = out["trajectory_every"] if exp.batch <= MAX_TRAJECTORY_RUNS else 0
-    save_every = out["checkpoint_every"]
+        return cfg, exp, COMPLETE
+    path = outdir / ckpt.CHECKPOINT
+    state = ckpt.load(path, ckpt.fingerprint(cfg)) if cfg["resume"] and path.is_file() else None
+    return cfg, exp, state
+
+
+def trajectory_every(cfg: dict, exp: Experiment) -> int:
+    """run_ilc's ``save_trajectories`` of a job (0 for batches of more than MAX_TRAJECTORY_RUNS)."""
+    return cfg["output"]["trajectory_every"] if exp.batch <= MAX_TRAJECTORY_RUNS else 0
+
+
+def checkpointer(cfg: dict, outdir):
+    """run_ilc's ``checkpoint`` callback of a job: save the state every ``output.checkpoint_every``."""
+    fp, path, save_every = ckpt.fingerprint(cfg), Path(outdir) / ckpt.CHECKPOINT, cfg["output"]["checkpoint_every"]
 
     def checkpoint(s: dict) -> None:
         if save_every > 0 and int(s["next_k"]) % save_every == 0:
             ckpt.save(path, s, fp)
+    return checkpoint
 
+
+def run_engine(cfg: dict, exp: Experiment, outdir, state=None):
+    """The job's engine call (checkpointed into ``outdir``, resumed from ``state``): an IlcResult."""
+    outdir = Path(outdir)
+    out = cfg["output"]
     log.info("running %d runs (%s) at dt=%g, substeps=%d", exp.batch, ", ".join(sorted(set(exp.algorithms))),
              exp.kwargs["dt"], exp.kwargs["substeps"])
     outdir.mkdir(parents=True, exist_ok=True)
     try:
-        result = run_ilc(exp.robot, exp.estimate, exp.gains, list(exp.algorithms), save_trajectories=every,
-                         progress=Progress(exp.kwargs["max_iterations"]) if out["progress"] else None,
-                         checkpoint=checkpoint, resume_from=state, **exp.kwargs)
+        return run_ilc(exp.robot, exp.estimate, exp.gains, list(exp.algorithms),
+                       save_trajectories=trajectory_every(cfg, exp),
+                       progress=Progress(exp.kwargs["max_iterations"]) if out["progress"] else None,
+                       checkpoint=checkpointer(cfg, outdir), resume_from=state, **exp.kwargs)
     except ValueError as err:  # e.g. the memory check, or output.trajectory_every
         raise config_error(err) from None
-    rho = contraction_factor(exp.robot, exp.estimate) if out["rho"] else float("nan")
+
+
+def job_rho(cfg: dict, exp: Experiment) -> float:
+    """rho of (2.4) for the report (NaN with ``output.rho=false``)."""
+    from ..model.contraction import contraction_factor
+
+    return contraction_factor(exp.robot, exp.estimate) if cfg["output"]["rho"] else float("nan")
+
+
+def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = None) -> dict:
+    """Write a job's directory from its engine result (summary.json last, the checkpoint
+    removed after it) and print its table; returns the summary. ``rho``: the job's
+    :func:`job_rho`, when the caller has it already."""
+    outdir = Path(outdir)
+    out = cfg["output"]
+    rho = job_rho(cfg, exp) if rho is None else rho
     diverged = [b for b in range(exp.batch) if result.diverged[b]]
     summary = save_run(outdir, result, exp.gain_sets, rho=rho, config=cfg, reference=exp.kwargs["reference"],
                        extra_arrays=exp.grid, extra_summary={"diverged_runs": diverged},
                        extra_files=_extra_files(exp, out["figures"]))
+    path = outdir / ckpt.CHECKPOINT
     if path.is_file():
         path.unlink()  # the results are complete; summary.json marks them so
     grid_summary = exp.grid is not None and exp.batch > MAX_TRAJECTORY_RUNS
