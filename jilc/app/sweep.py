@@ -32,7 +32,8 @@ def swept_keys(sweep_dir) -> list:
     if not path.is_file():
         return []
     hydra = OmegaConf.load(path).hydra
-    params = OmegaConf.to_container(hydra.sweeper.get("params") or {})
+    params = hydra.sweeper.get("params")  # None without a preset: only the command line sweeps
+    params = OmegaConf.to_container(params) if params else {}
     overrides = [f"{k}={v}" for k, v in params.items()] + list(hydra.overrides.task)
     parsed = OverridesParser.create().parse_overrides(overrides)
     return list(dict.fromkeys(o.key_or_group for o in parsed if o.is_sweep_override()))
