@@ -14,6 +14,7 @@ import signal
 import sys
 from pathlib import Path
 
+from ..engine.parallel import HOST_DEVICES_ENV
 from ..results.atomic import atomic_write_text
 from .checkpoint import CHECKPOINT
 from .errors import ConfigError
@@ -21,8 +22,8 @@ from .job import run_job
 from .paths import CONFIG_DIR, hydra_argv
 from .sweep import FAILED, presets_help
 
-__all__ = ["main", "cli", "hydra_app", "compose_error", "Interrupted", "EXIT_CONFIG", "EXIT_SIGNAL",
-           "raise_interrupted"]
+__all__ = ["main", "cli", "hydra_app", "compose_error", "guarded_job", "worker_environment", "setup_worker",
+           "Interrupted", "EXIT_CONFIG", "EXIT_SIGNAL", "raise_interrupted"]
 
 EXIT_CONFIG = 2  # a bad config value
 EXIT_SIGNAL = {"SIGINT": 128 + signal.SIGINT, "SIGTERM": 128 + signal.SIGTERM}  # 130, 143
@@ -44,13 +45,21 @@ def main(cfg) -> None:
 
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no "no TPU" notes
     hc = HydraConfig.get()
+    if not _APP["started"]:  # a launcher's worker process (joblib, submitit): set JAX up here
+        setup_worker(hc.launcher)
     outdir = Path(hc.runtime.output_dir)
-    multirun = hc.mode == RunMode.MULTIRUN
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    guarded_job(lambda: run_job(plain, outdir), plain, outdir, multirun=hc.mode == RunMode.MULTIRUN)
+
+
+def guarded_job(job, plain: dict, outdir: Path, multirun: bool):
+    """Run ``job()`` (a job writing ``outdir``) with the app's statuses: a ConfigError is
+    one ``error: KEY: ...`` line and exit 2, or in a multirun ``failed.json`` and the
+    sweep goes on; SIGTERM/SIGINT stop it with 143/130 (the batching launcher uses it too)."""
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, raise_interrupted)
-    plain = OmegaConf.to_container(cfg, resolve=True)
     try:
-        run_job(plain, outdir)
+        job()
     except ConfigError as err:  # every bad value, named by its key (the engine's checks included)
         print(f"error: {err}", file=sys.stderr)
         if not multirun:
@@ -65,8 +74,48 @@ def main(cfg) -> None:
         (outdir / FAILED).unlink(missing_ok=True)  # a rerun that succeeds clears an old failure
 
 
+_APP = {"started": False}  # hydra_app set this process up (host devices, float64)
+_THREAD_FLAGS = ("--xla_cpu_multi_thread_eigen", "intra_op_parallelism_threads",
+                 "--xla_force_host_platform_device_count")
+
+
+def worker_environment(n_jobs: int, cores: int | None = None, xla_flags: str = "") -> dict:
+    """The environment of one of ``n_jobs`` process-parallel jobs (joblib's n_jobs; -1:
+    one per core) on ``cores`` cores: T = cores // n_jobs threads (at least 1) for XLA's
+    CPU client (T host devices, Eigen single-threaded), OpenMP, MKL and OpenBLAS, so
+    that n_jobs x T does not oversubscribe the cores. ``xla_flags``' other flags are kept."""
+    cores = cores or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    jobs = cores + 1 + n_jobs if n_jobs < 0 else n_jobs  # joblib's -1 = all cores, -2 = all but one
+    threads = max(1, cores // max(1, jobs))
+    flags = [f for f in xla_flags.split() if not f.startswith(_THREAD_FLAGS)]
+    flags += ["--xla_cpu_multi_thread_eigen=false", f"intra_op_parallelism_threads={threads}",
+              f"--xla_force_host_platform_device_count={threads}"]
+    env = {"XLA_FLAGS": " ".join(flags), HOST_DEVICES_ENV: str(threads)}
+    env.update({k: str(threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
+    return env
+
+
+def setup_worker(launcher) -> None:
+    """JAX's set-up in a launcher's worker process, before its backend starts: for a
+    joblib worker (``n_jobs`` in the launcher config) the :func:`worker_environment`,
+    then the host devices ($JILC_HOST_DEVICES; submitit's ``setup`` lines set it) and
+    float64, as :func:`hydra_app` does in the main process."""
+    import jax
+
+    from ..engine.parallel import use_host_devices
+
+    if launcher is not None and "n_jobs" in launcher:
+        os.environ.update(worker_environment(int(launcher.n_jobs), xla_flags=os.environ.get("XLA_FLAGS", "")))
+    devices = use_host_devices()
+    jax.config.update("jax_enable_x64", True)
+    _APP["started"] = True
+    logging.getLogger("jilc").info("worker process %d: %d host devices, XLA_FLAGS=%s", os.getpid(), devices,
+                                   os.environ.get("XLA_FLAGS", ""))
+
+
 def compose_error(ex: Exception) -> str | None:
-    """Hydra's error composing the config (a wrong type, an unknown key or option) as
+    """Hydra's error composing the config (a wrong type, an unknown key or option) or
+    instantiating its plugins (a launcher naming a class no installed plugin has) as
     one ``KEY: message`` line; None for any other exception."""
     from hydra.errors import CompactHydraException, MissingConfigException
     from omegaconf.errors import OmegaConfBaseException
@@ -79,7 +128,13 @@ def compose_error(ex: Exception) -> str | None:
         return f"{group or 'config'}: no option {option!r}; expected one of {sorted(ex.options)}"
     if isinstance(ex, CompactHydraException):
         return " ".join(str(ex).split())
+    if isinstance(ex, (RuntimeError, ImportError)) and str(ex).startswith(_PLUGIN_ERRORS):
+        return f"hydra plugin: {' '.join(str(ex).split())}"  # a launcher or sweeper config naming a missing class
     return None
+
+
+# How Hydra's Plugins.instantiate_* refuse a class that no installed plugin defines.
+_PLUGIN_ERRORS = ("Unknown plugin class", "Invalid plugin", "Could not instantiate plugin")
 
 
 def hydra_app(config_name: str, task, argv=None) -> None:
@@ -93,6 +148,7 @@ def hydra_app(config_name: str, task, argv=None) -> None:
     from ..engine.parallel import use_host_devices
 
     use_host_devices()  # before anything touches JAX: one device per core
+    _APP["started"] = True
     jax.config.update("jax_enable_x64", True)  # this process computes in float64 throughout
     sys.argv = [sys.argv[0]] + hydra_argv(sys.argv[1:] if argv is None else argv)
     # Hydra prints its own errors and exits 1 unless HYDRA_FULL_ERROR is set; with it
