@@ -21,12 +21,22 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
-from hydra.core.utils import (JobReturn, JobRuntime, JobStatus, _flush_loggers, _save_config, configure_log,
-                              env_override, filter_overrides, run_job, setup_globals)
+from hydra.core.utils import (
+    JobReturn,
+    JobRuntime,
+    JobStatus,
+    _flush_loggers,
+    _save_config,
+    configure_log,
+    env_override,
+    filter_overrides,
+    run_job,
+    setup_globals,
+)
 from omegaconf import OmegaConf, open_dict, read_write
 
 from jilc.app.cli import EXIT_SIGNAL, Interrupted, guarded_job, raise_interrupted
-from jilc.app.job import job_rho, plan_job, run_engine, write_job
+from jilc.app.job import job_rho, log_start, plan_job, run_engine, write_job
 
 from . import _batch
 
@@ -101,10 +111,7 @@ def _open(launcher, config, job: _batch.Job, plain: dict) -> _Open:
             _save_config(config.hydra.overrides.task, "overrides.yaml", hydra_output)
         with env_override(hydra_cfg.hydra.job.env_set):
             launcher.hydra_context.callbacks.on_job_start(config=config, task_function=launcher.task_function)
-        exp = job.exp
-        logging.getLogger("jilc").info("running %d runs (%s) at dt=%g, substeps=%d", exp.batch,
-                                       ", ".join(sorted(set(exp.algorithms))), exp.kwargs["dt"],
-                                       exp.kwargs["substeps"])
+        log_start(job.exp)  # the first line of the job's jilc.log, as alone
         return _Open(config=config, ret=ret, job=job, plain=plain)
     finally:
         HydraConfig.instance().cfg = saved

@@ -16,7 +16,7 @@ from .experiment import Experiment, build_experiment
 from .schema import typed_config
 
 __all__ = ["MAX_TRAJECTORY_RUNS", "COMPLETE", "run_job", "plan_job", "run_engine", "write_job", "job_rho",
-           "trajectory_every", "checkpointer", "grid_rows"]
+           "trajectory_every", "checkpointer", "log_start", "grid_rows"]
 
 log = logging.getLogger("jilc")
 
@@ -96,12 +96,17 @@ def checkpointer(cfg: dict, outdir):
     return checkpoint
 
 
+def log_start(exp: Experiment) -> None:
+    """A job's first line in its log: what its engine call runs."""
+    log.info("running %d runs (%s) at dt=%g, substeps=%d", exp.batch, ", ".join(sorted(set(exp.algorithms))),
+             exp.kwargs["dt"], exp.kwargs["substeps"])
+
+
 def run_engine(cfg: dict, exp: Experiment, outdir, state=None):
     """The job's engine call (checkpointed into ``outdir``, resumed from ``state``): an IlcResult."""
     outdir = Path(outdir)
     out = cfg["output"]
-    log.info("running %d runs (%s) at dt=%g, substeps=%d", exp.batch, ", ".join(sorted(set(exp.algorithms))),
-             exp.kwargs["dt"], exp.kwargs["substeps"])
+    log_start(exp)
     outdir.mkdir(parents=True, exist_ok=True)
     try:
         return run_ilc(exp.robot, exp.estimate, exp.gains, list(exp.algorithms),
