@@ -182,6 +182,7 @@ def test_gain_grid_is_one_group_of_54_runs_and_a_static_key_splits_groups(tmp_pa
     (group,) = groups(grid)
     assert sum(j.exp.batch for j in group) == 54
     assert [len(g) for g in groups(grid, max_runs=24)] == [4, 4, 1]
+    assert build_experiment(_compose(["grid=kp_lp"])).batch == 32 * 32 * 2  # README: 2048 runs in one job
     # a static key (dt, max_iterations, dtype) splits; gains, masses, disturbance scale do not
     mixed = _jobs([["sim.dt=0.01"], ["sim.dt=0.02"], ["sim.dt=0.01", "ilc.max_iterations=5"],
                    ["sim.dt=0.01", "sim.dtype=float32"], ["sim.dt=0.01", "gains.feedback_scale=2"],
@@ -193,7 +194,6 @@ def test_a_groups_checkpoints_resume_each_job_to_its_uninterrupted_result(sweeps
     """Each job's share of the group's loop state is a checkpoint of that job alone: an
     interrupted group resumes job by job to the results of the basic launcher."""
     from hydra_plugins.jilc_batched_launcher._batch import run_group
-
     from jilc.app.job import run_job
     from jilc.results import load
 
@@ -215,7 +215,8 @@ def test_worker_environment_divides_the_cores_between_the_jobs():
     env = worker_environment(2, cores=16, xla_flags="--xla_dump_to=/tmp/x --xla_force_host_platform_device_count=16")
     assert env["XLA_FLAGS"] == ("--xla_dump_to=/tmp/x --xla_cpu_multi_thread_eigen=false "
                                 "intra_op_parallelism_threads=8 --xla_force_host_platform_device_count=8")
-    assert {env[k] for k in ("JILC_HOST_DEVICES", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")} == {"8"}
+    threads = ("JILC_HOST_DEVICES", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+    assert {env[k] for k in threads} == {"8"}
     for n_jobs, cores, threads in [(-1, 16, 1), (-2, 16, 1), (3, 16, 5), (32, 16, 1), (1, 16, 16), (-4, 16, 1)]:
         assert worker_environment(n_jobs, cores=cores)["JILC_HOST_DEVICES"] == str(threads), (n_jobs, cores)
 
@@ -243,20 +244,33 @@ def test_slurm_launcher_config_composes_with_the_jax_setup_lines(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     launcher = OmegaConf.create(proc.stdout).hydra.launcher
     assert launcher._target_.endswith("submitit_launcher.SlurmLauncher")
+    assert (launcher.timeout_min, launcher.cpus_per_task, launcher.mem_gb) == (60, 8, 16)  # README
     assert list(launcher.setup) == [
         "export JILC_HOST_DEVICES=$SLURM_CPUS_PER_TASK",
         'export XLA_FLAGS="$XLA_FLAGS --xla_force_host_platform_device_count=$SLURM_CPUS_PER_TASK"',
         "export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1"]
 
 
-@pytest.mark.parametrize("override,message", [
-    ("hydra/launcher=nonexistent", "error: hydra/launcher: no option 'nonexistent'; expected one of ["),
-    ("hydra.launcher._target_=hydra_plugins.missing.Launcher",
-     "error: hydra plugin: Unknown plugin class : 'hydra_plugins.missing.Launcher'"),
+# A launcher config whose defaults name a plugin's config that is not installed (as
+# slurm.yaml's submitit_slurm is without hydra-submitit-launcher).
+BROKEN = "defaults:\n  - submitit_not_installed\n  - _self_\ntimeout_min: 5\n"
+
+
+@pytest.mark.parametrize("case,message", [
+    ("unknown option", "error: hydra/launcher: no option 'nonexistent'; expected one of ['basic', 'batched', "),
+    ("unknown class", "error: hydra plugin: Unknown plugin class : 'hydra_plugins.missing.Launcher'"),
+    ("plugin config missing",
+     "error: In 'hydra/launcher/broken': Could not load 'hydra/launcher/submitit_not_installed'."),
 ])
-def test_a_launcher_naming_a_missing_plugin_is_a_one_line_error_and_writes_nothing(tmp_path, override, message):
-    sweep = tmp_path / "sweep"
-    proc = _cli(["-m", *SMALL, "gains.learning_scale=0.75,1.25", override, f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
+def test_a_launcher_naming_a_missing_plugin_is_a_one_line_error_and_writes_nothing(tmp_path, case, message):
+    sweep, conf = tmp_path / "sweep", tmp_path / "conf" / "hydra" / "launcher"
+    conf.mkdir(parents=True)
+    (conf / "broken.yaml").write_text(BROKEN)
+    override = {"unknown option": ["hydra/launcher=nonexistent"],
+                "unknown class": ["hydra.launcher._target_=hydra_plugins.missing.Launcher"],
+                "plugin config missing": ["hydra/launcher=broken", f"hydra.searchpath=[file://{tmp_path / 'conf'}]"]}
+    proc = _cli(["-m", *SMALL, "gains.learning_scale=0.75,1.25", *override[case], f"hydra.sweep.dir={sweep}"],
+                cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert proc.stderr.startswith(message) and proc.stderr.count("\n") == 1
     assert not sweep.exists()
