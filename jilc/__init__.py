@@ -18,6 +18,7 @@ from .engine import rk4_step as rk4_step
 from .engine import run_ilc as run_ilc
 from .engine import stack_gains as stack_gains
 from .engine import use_host_devices as use_host_devices
+from . import identify as identify  # callable: jilc.identify(...) is jilc.identify.identify
 from .model import Robot as Robot
 from .model import bias_forces as bias_forces
 from .model import calibrated_model as calibrated_model

@@ -73,11 +73,31 @@ def _models(cfg: dict) -> tuple:
         # The estimate's masses are the robot's x mass_scale (paper_estimate scales PAPER_MASSES).
         estimate = paper_estimate(radii["estimate"], mass_scale=scale * masses / np.asarray(PAPER_MASSES),
                                   gravity=robot.gravity, viscous=robot.viscous, coulomb=robot.coulomb, **errors)
+        if e["masses"] is not None:  # explicit parameters (e.g. an identified estimate)
+            estimate = _explicit(estimate, e, n)
         if e["target_rho"] is not None:  # the same errors, raised to the power that gives target_rho
             estimate = _to_rho(robot, estimate, e["target_rho"])
+    except ConfigError:  # already named by its key (explicit parameters)
+        raise
     except ValueError as err:
         raise config_error(err) from None
     return robot, estimate
+
+
+def _explicit(estimate, e: dict, n: int):
+    """``estimate``'s kinematics with estimate.masses, .coms and .inertias (all three given)."""
+    from ..model.robot import validate_robot
+
+    shapes = dict(masses=(n,), coms=(n, 3), inertias=(n, 3, 3))
+    for k in shapes:
+        if e[k] is None:
+            raise ConfigError(f"estimate.{k}: must be given with estimate.masses (explicit parameters), got null")
+    explicit = estimate._replace(**{k: _array(f"estimate.{k}", e[k], [s]) for k, s in shapes.items()})
+    try:
+        validate_robot(explicit, "estimate")
+    except ValueError as err:  # named as given (not via estimate.mass_scale)
+        raise ConfigError(str(err)) from None
+    return explicit
 
 
 def _to_rho(robot, estimate, target):

@@ -77,6 +77,11 @@ class EstimateConf:
     # The errors above raised to the power that gives this rho (jilc.model.variants.scale_to_rho);
     # null: as given.
     target_rho: Optional[float] = None
+    # Explicit per-link parameters (conf/estimate/identified.yaml): masses (n), coms (n x 3, from
+    # joint i), inertias (n x 3 x 3, about the COM), in link i's frame; they replace the scales above.
+    masses: Any = None
+    coms: Any = None
+    inertias: Any = None
 
 
 @dataclass
