@@ -245,6 +245,13 @@ def _within_groups(Y: np.ndarray, rhs: np.ndarray, groups, n: int) -> tuple:
     return centred(Y)[keep], centred(rhs)[keep]
 
 
+def check_noise(noise, acceleration_noise) -> None:
+    """One-line errors for bad noise levels (also before a run that would feed them)."""
+    for name, v in (("noise", noise), ("acceleration_noise", acceleration_noise)):
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+
+
 def identify(prior: Robot, q, qd, qdd, tau, *, groups=None, friction: bool = False, noise: float = 0.0,
              acceleration_noise: float = 0.0, seed: int = 0) -> Identification:
     """Fit the inertial parameters (and optionally friction) of ``prior``'s chain to samples.
@@ -271,9 +278,7 @@ def identify(prior: Robot, q, qd, qdd, tau, *, groups=None, friction: bool = Fal
     validate_robot(prior, "prior")
     n = prior.n
     q, qd, qdd, tau = _samples(q, qd, qdd, tau, n)
-    for name, v in (("noise", noise), ("acceleration_noise", acceleration_noise)):
-        if not (np.isfinite(v) and v >= 0):
-            raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+    check_noise(noise, acceleration_noise)
     rng = np.random.default_rng(seed)
     tau = tau + noise * rng.standard_normal(tau.shape)
     qdd = qdd + acceleration_noise * rng.standard_normal(qdd.shape)

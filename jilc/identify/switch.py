@@ -25,7 +25,7 @@ from ..engine.loop import run_ilc
 from ..engine.result import IlcResult
 from ..model.contraction import contraction_factor
 from ..model.robot import Robot, robot_batch_size
-from .fit import Identification, identify
+from .fit import Identification, check_noise, identify
 from .trials import trial_samples, window
 
 __all__ = ["SwitchResult", "run_with_identification"]
@@ -75,6 +75,7 @@ def run_with_identification(robot: Robot, estimate: Robot, gains: Gains, algorit
     """
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
         raise ValueError(f"trials: must be an integer >= 1, got {trials!r}")
+    check_noise(noise, acceleration_noise)
     for name, r in (("robot", robot), ("estimate", estimate)):
         if robot_batch_size(r) != 1 or np.ndim(r.masses) != 1:
             raise ValueError(f"{name}: identification takes one robot, not a batch")
