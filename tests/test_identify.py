@@ -1,4 +1,4 @@
-"""Identification of the learning operator (docs/model.md#10-identification-of-the-learning-operator).
+"""Identification of the learning operator (docs/model.md#11-identification-of-the-learning-operator).
 
 The regressor is checked against Pinocchio's ``computeJointTorqueRegressor`` and against
 jilc's own Newton-Euler form; the fit against the true torques and A(q) of random chains

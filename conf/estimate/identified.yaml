@@ -1,5 +1,5 @@
 # The estimate identified by `python -m jilc.identify` from trials 0..1
-# (docs/model.md#10-identification-of-the-learning-operator): rho 0.9282 -> 1.242e-13.
+# (docs/model.md#11-identification-of-the-learning-operator): rho 0.9282 -> 1.242e-13.
 # Run it: python -m jilc estimate=<this file's name>
 masses: [0.2275109999999996, 0.4645834141307592, 0.3693120414820077]
 coms:

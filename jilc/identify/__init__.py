@@ -1,6 +1,6 @@
 """Identification of the learning operator: the estimate's inertial parameters fitted to
 trial data, and ILC that switches to it (``python -m jilc.identify``;
-docs/model.md#10-identification-of-the-learning-operator).
+docs/model.md#11-identification-of-the-learning-operator).
 
 ``jilc.identify(...)`` is :func:`jilc.identify.fit.identify`: this module is callable, so
 that the function and the package of the same name (its submodules, ``python -m

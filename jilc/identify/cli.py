@@ -1,5 +1,5 @@
 """``python -m jilc.identify``: the main job's batch, switched to the estimate identified
-from its first ``identify.trials`` trials (docs/model.md#10-identification-of-the-learning-operator).
+from its first ``identify.trials`` trials (docs/model.md#11-identification-of-the-learning-operator).
 
 It composes the main config (conf/config.yaml: robot, estimate, gains, algorithms,
 disturbance, sim, ilc) with the keys ``identify.*`` added to its schema here, runs the
@@ -111,7 +111,7 @@ def run_identification(cfg: dict, outdir) -> dict:
     report = _report(res, exp.gain_sets)
     outdir.mkdir(parents=True, exist_ok=True)
     header = (f"The estimate identified by `python -m jilc.identify` from trials 0..{res.trials - 1}\n"
-              f"(docs/model.md#10-identification-of-the-learning-operator): rho {res.rho_before:.4f} -> "
+              f"(docs/model.md#11-identification-of-the-learning-operator): rho {res.rho_before:.4f} -> "
               f"{res.rho_after:.4g}.\nRun it: python -m jilc estimate=<this file's name>")
     text = preset_yaml(res.identification.estimate, header)
     atomic_write_text(outdir / "identified.yaml", text)

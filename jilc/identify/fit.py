@@ -1,5 +1,5 @@
 """Least-squares identification of the inertial parameters from samples (q, q', q'', tau)
-(docs/model.md#10-identification-of-the-learning-operator).
+(docs/model.md#11-identification-of-the-learning-operator).
 
 tau = Y(q, q', q'') pi is linear in pi (:mod:`jilc.model.regressor`), so pi is a least-squares
 solution of the stacked rows of Y. Some combinations of pi never enter the torques of a

@@ -1,5 +1,5 @@
 """ILC that switches its learning operator to an identified estimate after trial m
-(docs/model.md#10-identification-of-the-learning-operator).
+(docs/model.md#11-identification-of-the-learning-operator).
 
 1. The batch runs with the given estimate Ahat_0 (:func:`jilc.run_ilc`, uninterrupted:
    the run without the switch); its checkpoint after trial m - 1 (u_m and the

@@ -1,5 +1,5 @@
 """The identification window: the measured samples of an ILC run's first trials
-(docs/model.md#10-identification-of-the-learning-operator).
+(docs/model.md#11-identification-of-the-learning-operator).
 
 :func:`jilc.run_ilc` keeps positions only; the fit needs q, q', q'' and the torque at
 every measured sample. :func:`trial_samples` re-simulates trials from their

@@ -1,5 +1,5 @@
 """Inverse dynamics as a linear function of the inertial parameters, and its regressor
-(docs/model.md#10-identification-of-the-learning-operator).
+(docs/model.md#11-identification-of-the-learning-operator).
 
 The joint torques are linear in each link's ten inertial parameters
 
