@@ -68,6 +68,7 @@ def test_pipeline_is_the_default_for_small_batches_only():
     assert pipeline_width(1, 1, 5) == 1  # trajectories are saved per trial
     assert pipeline_width(8, 1, 0) == 1
     assert pipeline_width(2, 2, 0) == 1
+    assert pipeline_width(1, 1, 0, checkpoint=True) == 1  # a checkpoint callback sees every trial
 
 
 def test_pipelined_run_resumes_from_a_checkpoint_with_the_same_results():

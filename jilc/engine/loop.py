@@ -223,8 +223,9 @@ def run_ilc(
         of u on device (results come back as float64 arrays).
       pipeline: consecutive trials run as one compiled call, each one sample behind
         the previous (``engine/pipeline.py``; the results are the same); default
-        :func:`pipeline_width` (small batches only). A checkpoint is then taken
-        after each such call, progress after every trial.
+        :func:`pipeline_width` (small batches without a checkpoint callback). With
+        P > 1 a checkpoint is taken after each call of P trials, progress after
+        every trial.
 
     Returns:
       :class:`IlcResult`.
@@ -239,13 +240,13 @@ def run_ilc(
                     co_margin=co_margin, dtype=dtype, pipeline=pipeline)
 
 
-def pipeline_width(B: int, devices: int, save_trajectories: int) -> int:
+def pipeline_width(B: int, devices: int, save_trajectories: int, checkpoint: bool = False) -> int:
     """Trials per compiled call by default: PIPELINE_RUNS // B for a batch of at most
-    SMALL_BATCH runs on one device (no saved trajectories), otherwise 1 (larger
-    batches fill the kernels by themselves). It does not depend on max_iterations,
-    so that changing it does not recompile (a run that stops early discards the
-    rest of its last call)."""
-    if B > SMALL_BATCH or devices > 1 or save_trajectories:
+    SMALL_BATCH runs on one device, with no saved trajectories and no checkpoint
+    callback (which then sees every trial); otherwise 1 (larger batches fill the
+    kernels by themselves). It does not depend on max_iterations, so that changing
+    it does not recompile (a run that stops early discards the rest of its last call)."""
+    if B > SMALL_BATCH or devices > 1 or save_trajectories or checkpoint:
         return 1
     return max(1, PIPELINE_RUNS // B)
 
@@ -265,7 +266,8 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
     traj_idx = np.arange(0, N + 1, every) if every else None
     M = 0 if traj_idx is None else len(traj_idx)
     check_memory(B, N, n, K, M)
-    P = pipeline_width(B, place.devices, every) if pipeline is None else check_positive_int(pipeline, "pipeline")
+    P = (pipeline_width(B, place.devices, every, checkpoint is not None) if pipeline is None
+         else check_positive_int(pipeline, "pipeline"))
     if P > 1 and (every or place.devices > 1):
         raise ValueError(f"pipeline: {P} trials per call need one device and save_trajectories=0")
 
