@@ -39,3 +39,4 @@ from .model import validate_robot as validate_robot
 from .results import RunData as RunData
 from .results import load as load
 from .results import load_sweep as load_sweep
+from .tune import tune_gains as tune_gains
