@@ -41,3 +41,4 @@ from .model import load_chain as load_chain, robot_from_urdf as robot_from_urdf
 from .results import RunData as RunData
 from .results import load as load
 from .results import load_sweep as load_sweep
+from .tune import tune_gains as tune_gains
