@@ -16,6 +16,7 @@ defaults:
   - ilc: paper
   - output: default
   - grid: none
+  - distributed: none
   - override hydra/help: jilc
   - _self_
 

@@ -1,8 +1,13 @@
 """``python -m jilc``: the Hydra entry point: config -> job, signals and exit statuses.
 
 Exit statuses: 0 done, 2 a bad config value (one line ``error: KEY: ...`` on
-stderr, before the engine runs), 130 SIGINT, 143 SIGTERM. In a multirun a bad job
-is recorded as failed.json and the sweep goes on.
+stderr, before the engine runs), 3 a multi-process run that failed (a process
+died, no connection; one line ``error: distributed: ...``), 130 SIGINT, 143 SIGTERM.
+In a multirun a bad job is recorded as failed.json and the sweep goes on.
+
+A multi-process run (``distributed=cluster``, :mod:`jilc.engine.distributed`) joins
+the processes before the engine starts; only process 0 writes the run directory
+(the others write nothing, not even Hydra's files).
 """
 
 from __future__ import annotations
@@ -12,8 +17,10 @@ import logging
 import os
 import signal
 import sys
+import tempfile
 from pathlib import Path
 
+from ..engine import distributed
 from ..results.atomic import atomic_write_text
 from .checkpoint import CHECKPOINT
 from .errors import ConfigError
@@ -43,6 +50,7 @@ def main(cfg) -> None:
     from omegaconf import OmegaConf
 
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)  # no "no TPU" notes
+    logging.getLogger("jax._src.distributed").setLevel(logging.WARNING)  # no "connecting" notes
     hc = HydraConfig.get()
     outdir = Path(hc.runtime.output_dir)
     multirun = hc.mode == RunMode.MULTIRUN
@@ -50,6 +58,12 @@ def main(cfg) -> None:
         signal.signal(sig, raise_interrupted)
     plain = OmegaConf.to_container(cfg, resolve=True)
     try:
+        outdir = _join_processes(plain, outdir, multirun)
+        if distributed.process_count() > 1:
+            with distributed.guard():  # any failure ends every process, each with one line
+                _run_processes(plain, outdir)
+            distributed.finish()
+            return
         run_job(plain, outdir)
     except ConfigError as err:  # every bad value, named by its key (the engine's checks included)
         print(f"error: {err}", file=sys.stderr)
@@ -63,6 +77,52 @@ def main(cfg) -> None:
         sys.exit(EXIT_SIGNAL[str(err)])
     else:
         (outdir / FAILED).unlink(missing_ok=True)  # a rerun that succeeds clears an old failure
+
+
+def _join_processes(cfg: dict, outdir: Path, multirun: bool) -> Path:
+    """With ``distributed.enabled``, join the processes (before any JAX operation);
+    returns the run directory: process 0's, on every process."""
+    conf = cfg.get("distributed") or {}
+    if not conf.get("enabled"):
+        return outdir
+    if multirun:
+        raise ConfigError("distributed: a multi-process run is one job; run it without -m (--multirun)")
+    try:
+        distributed.initialize(conf.get("coordinator"), conf.get("num_processes"), conf.get("process_id"),
+                               timeout=conf.get("timeout", distributed.DEFAULT_TIMEOUT),
+                               peer_timeout=conf.get("peer_timeout", distributed.DEFAULT_PEER_TIMEOUT))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    return Path(distributed.broadcast_text(str(outdir), "outdir"))
+
+
+def _run_processes(cfg: dict, outdir: Path) -> None:
+    """One job in every process of a multi-process run: a bad value or a signal ends
+    every process (one line each, the usual exit status), never one alone."""
+    try:
+        run_job(cfg, outdir)
+    except ConfigError as err:
+        distributed.fail(str(err), EXIT_CONFIG)
+    except Interrupted as err:
+        distributed.fail(f"interrupted ({err}); finished iterations are in {outdir / CHECKPOINT}; rerun the "
+                         "same commands with resume=true to continue", EXIT_SIGNAL[str(err)])
+
+
+def _quiet_overrides(argv: list) -> list:
+    """``argv`` for a process other than 0 of a multi-process run: Hydra writes no
+    config files and no log, and its run directory is a temporary one (removed at
+    exit); the job writes into process 0's."""
+    own = ("hydra.run.dir=", "hydra.sweep.dir=", "hydra.output_subdir=", "hydra/job_logging=")
+    scratch = tempfile.mkdtemp(prefix="jilc-process-")
+    import atexit
+    import shutil
+
+    atexit.register(shutil.rmtree, scratch, True)
+    argv = [a for a in argv if not a.startswith(own)]
+    overrides = [i for i, a in enumerate(argv) if not a.startswith("-") and "=" in a]
+    at = overrides[-1] + 1 if overrides else 0  # the overrides are one run of positional arguments
+    return argv[:at] + [f"hydra.run.dir={scratch}", f"hydra.sweep.dir={scratch}", "hydra.output_subdir=null",
+                        "hydra/job_logging=disabled"] + argv[at:]
 
 
 def compose_error(ex: Exception) -> str | None:
@@ -90,11 +150,14 @@ def hydra_app(config_name: str, task, argv=None) -> None:
     import hydra
     import jax
 
-    from ..engine.parallel import use_host_devices
+    from ..engine.parallel import set_host_devices
 
-    use_host_devices()  # before anything touches JAX: one device per core
+    set_host_devices()  # one device per core; no backend starts yet (distributed.initialize may follow)
     jax.config.update("jax_enable_x64", True)  # this process computes in float64 throughout
-    sys.argv = [sys.argv[0]] + hydra_argv(sys.argv[1:] if argv is None else argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    if distributed.launch_rank(a for a in args if not a.startswith("-")) != 0:
+        args = _quiet_overrides(args)
+    sys.argv = [sys.argv[0]] + hydra_argv(args)
     # Hydra prints its own errors and exits 1 unless HYDRA_FULL_ERROR is set; with it
     # set, they reach us, and a config that does not compose gets the one-line error
     # and exit status of any other bad value.

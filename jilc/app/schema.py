@@ -26,6 +26,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from ..engine import distributed
 from ..engine.gains import GAIN_FIELDS, PAPER_GAINS
 from ..engine.loop import run_ilc
 from ..model.calibrated import CALIBRATED
@@ -154,6 +155,18 @@ class GridConf:
 
 
 @dataclass
+class DistributedConf:
+    """Multi-process JAX (:mod:`jilc.engine.distributed`): one batch over every process's devices."""
+
+    enabled: bool = False  # join the processes of a multi-process run (distributed=cluster)
+    coordinator: Optional[str] = None  # HOST:PORT that process 0 serves; null: from the cluster's environment
+    num_processes: Optional[int] = None  # null: from the cluster's environment (SLURM, Open MPI, ...)
+    process_id: Optional[int] = None  # 0..num_processes-1; null: from the cluster's environment
+    timeout: int = distributed.DEFAULT_TIMEOUT  # [s] for every process to connect, else each exits
+    peer_timeout: int = distributed.DEFAULT_PEER_TIMEOUT  # [s] without a heartbeat before the others exit
+
+
+@dataclass
 class Config:
     """The whole config of one job."""
 
@@ -167,6 +180,7 @@ class Config:
     ilc: IlcConf = field(default_factory=IlcConf)
     output: OutputConf = field(default_factory=OutputConf)
     grid: GridConf = field(default_factory=GridConf)
+    distributed: DistributedConf = field(default_factory=DistributedConf)
     resume: bool = False  # continue from checkpoint.npz; skip a job whose results are complete
 
 

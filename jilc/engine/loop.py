@@ -23,9 +23,9 @@ from ..model.reference import disturbance as paper_disturbance
 from ..model.robot import Robot
 from .batch import Params, Static, check_positive_int, pad_samples, prepare
 from .gains import Gains
-from .memory import check_memory
 from .parallel import Placement, choose_devices
 from .result import IlcResult
+from .subbatch import plan_run, run_subbatches
 from .trial import make_trial
 
 __all__ = ["LoopState", "run_ilc", "compile_count"]
@@ -174,6 +174,7 @@ def run_ilc(
     disturbance_placement="torque",
     co_margin=None,
     dtype: str = "float64",
+    memory_budget=None,
 ) -> IlcResult:
     """Run a batch of ILC runs (BEA, CO or unconstrained) until each meets the goal.
 
@@ -218,6 +219,10 @@ def run_ilc(
         per run.
       dtype: "float64" (default) or "float32", the precision of the simulation and
         of u on device (results come back as float64 arrays).
+      memory_budget: bytes (or "4G") the run may use, instead of what is measured
+        (default ``$JILC_MEMORY_BUDGET``, else the free memory; see
+        :mod:`jilc.engine.memory`). A batch that does not fit runs as a sequence of
+        sub-batches with the results of one call (:mod:`jilc.engine.subbatch`).
 
     Returns:
       :class:`IlcResult`.
@@ -229,27 +234,44 @@ def run_ilc(
                     save_trajectories=save_trajectories, progress=progress, checkpoint=checkpoint,
                     resume_from=resume_from, devices=devices, reference=reference,
                     disturbance=disturbance, disturbance_placement=disturbance_placement,
-                    co_margin=co_margin, dtype=dtype)
+                    co_margin=co_margin, dtype=dtype, memory_budget=memory_budget)
 
 
 def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories, progress,
-         checkpoint, resume_from, devices, **batch_args) -> IlcResult:
+         checkpoint, resume_from, devices, memory_budget, **batch_args) -> IlcResult:
     start = time.perf_counter()
     K = check_positive_int(max_iterations, "max_iterations")
     batch = prepare(robot, estimate, gains, algorithm, **batch_args)
-    st, algos = batch.st, list(batch.algorithms)
-    n, N, B, T = st.n, st.N, len(algos), batch_args["T"]
-    place = Placement(B, choose_devices(B, devices))
-    p = place.put_tree(batch.p)
+    st, B = batch.st, len(batch.algorithms)
     every = int(save_trajectories)
     if every < 0:
         raise ValueError(f"save_trajectories: must be >= 0, got {save_trajectories!r}")
-    traj_idx = np.arange(0, N + 1, every) if every else None
+    traj_idx = np.arange(0, st.N + 1, every) if every else None
     M = 0 if traj_idx is None else len(traj_idx)
-    check_memory(B, N, n, K, M)
+    n_devices = choose_devices(B, devices)
+    plan = plan_run(B, st.N, st.n, K, M, devices=n_devices, checkpoint=checkpoint is not None,
+                    resume_from=resume_from, memory_budget=memory_budget)
+    if plan.count > 1 or (resume_from is not None and "subbatch_size" in resume_from):
+        return run_subbatches(batch, plan, K=K, traj_idx=traj_idx, T=batch_args["T"], progress=progress,
+                              checkpoint=checkpoint, resume_from=resume_from, devices=n_devices, start=start)
+    s = LoopState.initial(B, st.N, st.n, K, M) if resume_from is None else LoopState.from_dict(
+        resume_from, B, st.N, st.n, K, M)
+    s, u_final, q_last = _loop(batch, s, K=K, traj_idx=traj_idx, T=batch_args["T"], progress=progress,
+                               checkpoint=checkpoint, devices=n_devices)
+    return _result(batch, s, u_final, q_last, traj_idx, start)
 
-    s = LoopState.initial(B, N, n, K, M) if resume_from is None else LoopState.from_dict(
-        resume_from, B, N, n, K, M)
+
+def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices) -> tuple:
+    """The iteration loop of one batch (the one call, or one sub-batch) from the state ``s``.
+
+    Returns the final state, and the feed-forward u and positions q (B, N+1, n) of
+    each run's last trial.
+    """
+    st, algos = batch.st, list(batch.algorithms)
+    n, N, B = st.n, st.N, len(algos)
+    every = traj_idx is not None  # trajectories saved: every trial records its positions
+    place = Placement(B, devices)
+    p = place.put_tree(batch.p)
     if s.u is None:
         u = tuple(place.zeros((st.samples, B), st.dtype) for _ in range(n))
     else:
@@ -275,7 +297,6 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
         if checkpoint is not None:
             s = s._replace(u=np.stack([np.asarray(place.take(x)[: N + 1], np.float64) for x in u], axis=-1))
             checkpoint(s.to_dict())
-    K_run = int(s.iterations.max()) + 1
 
     u_final, q_last = runs_first(u), s.q_last
     if not every:
@@ -286,15 +307,20 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
         del u
         q_last = runs_first(q_traj)
         del q_traj
+    return s, u_final, q_last
 
+
+def _result(batch, s: LoopState, u_final, q_last, traj_idx, start) -> IlcResult:
+    """The :class:`IlcResult` of a batch from its final loop state."""
+    st, K_run = batch.st, int(s.iterations.max()) + 1
     return IlcResult(
-        algorithm=tuple(algos), iterations=s.iterations, trials=s.iterations + 1,
+        algorithm=tuple(batch.algorithms), iterations=s.iterations, trials=s.iterations + 1,
         converged=s.converged, diverged=s.diverged,
         stop_time=s.stop_time[:, :K_run], cut=s.cut[:, :K_run], stop_joint=s.stop_joint[:, :K_run],
         max_abs_error=s.max_abs_error[:, :K_run], error_norm_max=s.error_norm_max[:, :K_run],
         excursion=_excursions(s.excursion[:, :K_run], st.dt_eff),
         placement=tuple(batch.placements),
-        u=u_final, q=q_last, t=np.arange(N + 1) * st.dt_eff,
+        u=u_final, q=q_last, t=np.arange(st.N + 1) * st.dt_eff,
         traj=None if s.traj is None else s.traj[:, :K_run],
         traj_t=None if traj_idx is None else traj_idx * st.dt_eff,
         gains=batch.gains, eps=batch.eps, mu=batch.mu, q_min=batch.q_min, q_max=batch.q_max,

@@ -1,11 +1,19 @@
 """Placing a batch on devices: the batch axis (always last) sharded over a 1-D mesh.
 
+The same code serves every backend (CPU, GPU) and one process or several
+(:mod:`jilc.engine.distributed`). The mesh is the first ``devices`` of
+``jax.devices()``; in a multi-process run it is every device of every process, and
+each process places its own shards (:meth:`Placement.put` builds the global array
+from the host copy that every process holds) and sees the whole of a result
+(:meth:`Placement.take` gathers the shards of the other processes). Every run of a
+batch is independent, so sharding the batch axis needs no communication but the
+trial's "is any run alive" test; a batch whose size is not a multiple of the device
+count is padded with copies of its last run, kept inactive, and the padding is dropped.
+
 On CPU, JAX sees one device unless it is told to split the host:
 :func:`use_host_devices` does that (the CLI, the bench and the notebook call it;
-``import jilc`` does not). Every run of a batch is independent, so sharding the
-batch axis needs no communication; a batch whose size is not a multiple of the
-device count is padded with copies of its last run, kept inactive, and the padding
-is dropped.
+``import jilc`` does not). On an accelerator it changes nothing but the CPU
+backend's device count, which jilc then does not use.
 """
 
 from __future__ import annotations
@@ -18,12 +26,45 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-__all__ = ["SHARD_BATCH", "HOST_DEVICES_ENV", "use_host_devices", "choose_devices", "Placement"]
+__all__ = ["SHARD_BATCH", "HOST_DEVICES_ENV", "host_device_count", "set_host_devices", "use_host_devices",
+           "choose_devices", "Placement"]
 
 SHARD_BATCH = 16  # smaller batches run on one device (measured: 2 devices are 1.2x faster at 8 runs, 1.4x at 32)
 
 
 HOST_DEVICES_ENV = "JILC_HOST_DEVICES"
+
+
+def host_device_count(n: int | None = None) -> int:
+    """``n``, else ``$JILC_HOST_DEVICES``, else the number of cores this process may run on."""
+    if n is None:
+        env = os.environ.get(HOST_DEVICES_ENV)
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        try:
+            n = int(env) if env else cores
+        except ValueError:
+            raise ValueError(f"{HOST_DEVICES_ENV}: must be an integer >= 1, got {env!r}") from None
+    if isinstance(n, bool) or not (isinstance(n, (int, np.integer)) and n >= 1):
+        raise ValueError(f"host devices: must be an integer >= 1, got {n!r}")
+    return int(n)
+
+
+def set_host_devices(n: int | None = None) -> int:
+    """Ask JAX's CPU backend for ``n`` devices (see :func:`use_host_devices`) without
+    starting any backend, so that :func:`jilc.engine.distributed.initialize` may still
+    follow. Returns ``n``; raises RuntimeError when the CPU backend already started
+    with another count."""
+    n = host_device_count(n)
+    if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+        try:
+            jax.config.update("jax_num_cpu_devices", n)
+        except RuntimeError:  # the backend has started: fine if it has n devices already
+            have = len(jax.local_devices(backend="cpu"))
+            if have != n:
+                raise RuntimeError(
+                    f"host devices: JAX's CPU backend already started with {have} device(s); "
+                    f"call jilc.use_host_devices({n}) before the first JAX operation") from None
+    return n
 
 
 def use_host_devices(n: int | None = None) -> int:
@@ -34,35 +75,28 @@ def use_host_devices(n: int | None = None) -> int:
     first JAX operation); it sets JAX's ``jax_num_cpu_devices`` option and touches
     no environment variable. ``XLA_FLAGS`` naming
     ``--xla_force_host_platform_device_count`` wins over it. Returns the number of
-    devices JAX then has.
+    devices JAX then has (on a GPU machine: its GPUs, whatever ``n``); this starts
+    the backends, so a multi-process run calls :func:`set_host_devices` instead.
     """
-    if n is None:
-        env = os.environ.get(HOST_DEVICES_ENV)
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        try:
-            n = int(env) if env else cores
-        except ValueError:
-            raise ValueError(f"{HOST_DEVICES_ENV}: must be an integer >= 1, got {env!r}") from None
-    if isinstance(n, bool) or not (isinstance(n, (int, np.integer)) and n >= 1):
-        raise ValueError(f"host devices: must be an integer >= 1, got {n!r}")
-    if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-        try:
-            jax.config.update("jax_num_cpu_devices", int(n))
-        except RuntimeError:  # the backend has started: fine if it has n devices already
-            have = len(jax.devices("cpu"))
-            if have != n:
-                raise RuntimeError(
-                    f"host devices: JAX's CPU backend already started with {have} device(s); "
-                    f"call jilc.use_host_devices({n}) before the first JAX operation") from None
+    set_host_devices(n)
     return len(jax.devices())
 
 
 def choose_devices(batch: int, devices: int | None = None) -> int:
-    """How many devices a batch runs on: ``devices``, or all of them for large batches."""
-    available = len(jax.devices())
+    """How many devices a batch runs on: ``devices``, or all of them for large batches.
+
+    A multi-process run always uses every device of every process (each process
+    feeds its own), so there ``devices`` may only be None or that count.
+    """
+    available = jax.device_count()
+    if jax.process_count() > 1:
+        if devices is not None and devices != available:
+            raise ValueError(f"devices: a run of {jax.process_count()} processes uses all their {available} "
+                             f"devices, got {devices!r}")
+        return available
     if devices is None:
         return available if batch >= SHARD_BATCH else 1
-    if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= available):
+    if isinstance(devices, bool) or not (isinstance(devices, (int, np.integer)) and 1 <= devices <= available):
         raise ValueError(f"devices: must be an integer in [1, {available}], got {devices!r}")
     return int(devices)
 
@@ -81,16 +115,24 @@ class Placement:
         return NamedSharding(self.mesh, spec)
 
     def put(self, x, fill=None):
-        """Pad the last axis (with ``fill``, or copies of the last run) and place it."""
-        x = jnp.asarray(x)
-        extra = self.padded - self.batch
-        if x.ndim and extra:
-            tail = (jnp.full(x.shape[:-1] + (extra,), fill, x.dtype) if fill is not None
-                    else jnp.repeat(x[..., -1:], extra, axis=-1))
-            x = jnp.concatenate([x, tail], axis=-1)
+        """Pad the last axis (with ``fill``, or copies of the last run) and place it.
+
+        Sharded, the array is built shard by shard from the host copy (no staging on
+        one device first; in a multi-process run each process places its own shards).
+        """
         if self.mesh is None:
+            return jnp.asarray(self._padded(x, fill) if np.ndim(x) else x)
+        x = self._padded(np.asarray(x), fill)
+        return jax.make_array_from_callback(x.shape, self._sharding(x.ndim), lambda index: x[index])
+
+    def _padded(self, x, fill):
+        extra = self.padded - self.batch
+        if not (np.ndim(x) and extra):
             return x
-        return jax.device_put(x, self._sharding(x.ndim))
+        xp = np if isinstance(x, np.ndarray) else jnp
+        tail = (xp.full(x.shape[:-1] + (extra,), fill, x.dtype) if fill is not None
+                else xp.repeat(x[..., -1:], extra, axis=-1))
+        return xp.concatenate([x, tail], axis=-1)
 
     def zeros(self, shape, dtype):
         """Zeros of ``shape`` (batch axis last, padded) made in place on the devices."""
@@ -103,6 +145,10 @@ class Placement:
         return jax.tree_util.tree_map(self.put, tree)
 
     def take(self, x) -> np.ndarray:
-        """Back to the host, padding dropped."""
+        """Back to the host (every shard, those of other processes too), padding dropped."""
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            from jax.experimental import multihost_utils
+
+            x = multihost_utils.process_allgather(x, tiled=True)
         x = np.asarray(x)
         return x[..., : self.batch] if x.ndim else x

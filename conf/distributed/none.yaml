@@ -1,0 +1,1 @@
+# One process (distributed.enabled = false, the default).
