@@ -4,7 +4,7 @@
 joins the others on 127.0.0.1:PORT (one CPU device each), runs :data:`CASE` with
 ``jilc.run_ilc`` and, in process 0, saves the result's arrays to OUT.npz. MODE
 ``die-after-init`` / ``die-after-iteration`` makes process 1 exit abruptly there;
-``raise-after-init`` gives process 1 alone a bad value (its run_ilc raises).
+``raise-in-N`` gives process N alone a bad value (its run_ilc raises).
 """
 
 from __future__ import annotations
@@ -56,8 +56,8 @@ def main(argv) -> None:
     if mode == "die-after-iteration" and pid == 1:
         def progress(k, info):
             os._exit(9)
-    if mode == "raise-after-init" and pid == 1:
-        kw["dt"] = -1.0  # a bad value in one process only
+    if mode == f"raise-in-{pid}":
+        kw["dt"] = -1.0  # a bad value in this process only
     with distributed.guard():
         res = jilc.run_ilc(robot, estimate, gains, algos, progress=progress, **kw)
         if distributed.is_writer():

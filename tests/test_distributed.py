@@ -143,7 +143,7 @@ def _config(overrides):
 @pytest.mark.parametrize("mode,rc1,why", [
     ("die-after-init", 9, r"process 1 sent no heartbeat for 5 s \(it died or hangs\); stopping process 0$"),
     ("die-after-iteration", 9, r"process 0 stopped \(a collective failed: did another process die\?\): "),
-    ("raise-after-init", 3, r"process 1 failed \(distributed: process 1 stopped: ValueError: dt: must be in "),
+    ("raise-in-1", 3, r"process 1 failed \(distributed: process 1 stopped: ValueError: dt: must be in "),
 ])
 def test_a_process_that_dies_stops_the_other_with_one_line(tmp_path, mode, rc1, why):
     """Process 1 exits abruptly (before its first computation, or after the first
@@ -159,17 +159,19 @@ def test_a_process_that_dies_stops_the_other_with_one_line(tmp_path, mode, rc1, 
     assert not (tmp_path / "out0.npz").exists()  # no half-written result
 
 
-def test_an_unreachable_coordinator_and_differing_process_counts_end_in_one_line(tmp_path):
-    """Process 1 alone (nothing listens on the port) gives up after its timeout (3 s);
-    processes started with 2 and 3 as the process count both stop once they meet."""
-    start = time.monotonic()
-    (rc, _, err, _), = _wait([_start([WORKER, 1, 2, _port(), tmp_path / "x.npz"], _env(JILC_TEST_TIMEOUT="3"))])
-    assert rc == distributed.EXIT_DISTRIBUTED and time.monotonic() - start < LIMIT
-    assert _error_lines(err) == [
-        f"error: distributed: process 1 could not join 2 processes through 127.0.0.1:{_port_of(err)} within 3 s "
-        "(is every process started, with the same coordinator and num_processes, and is the coordinator "
-        "reachable?)"], err[-3000:]
+def test_a_failure_of_process_0_stops_the_others_with_one_line(tmp_path):
+    """Process 0 serves the coordinator: failing, it waits for the others to read its
+    failure, so that each of them ends with one line too (not JAX's abort)."""
+    (rc0, _, err0, _), (rc1, _, err1, _) = _workers(tmp_path, "raise-in-0")
+    assert rc0 == rc1 == distributed.EXIT_DISTRIBUTED, (err0[-2000:], err1[-2000:])
+    assert _error_lines(err0) == [l for l in err0.splitlines() if l.startswith("error")]
+    assert re.fullmatch(r"error: distributed: process 0 failed \(distributed: process 0 stopped: ValueError: dt: "
+                        r"must be in .*\); stopping process 1", "\n".join(_error_lines(err1))), err1[-3000:]
 
+
+def test_differing_process_counts_stop_both_processes_in_one_line(tmp_path):
+    """Processes started with 2 and 3 as the process count both stop once they meet
+    (an unreachable coordinator: test_the_cli_refuses_bad_input_in_one_line_and_writes_nothing)."""
     for pid, (rc, _, err, _) in enumerate(_workers(tmp_path, counts=(2, 3))):
         assert rc == distributed.EXIT_DISTRIBUTED, err[-3000:]
         other = 1 - pid
@@ -178,5 +180,23 @@ def test_an_unreachable_coordinator_and_differing_process_counts_end_in_one_line
             f"with {(2, 3)[pid]}; every process needs the same"], err[-3000:]
 
 
-def _port_of(stderr: str) -> str:
-    return stderr.split("127.0.0.1:")[1].split()[0]
+def test_the_cli_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path):
+    """`python -m jilc distributed=cluster ...`: a bad value exits 2 before anything
+    starts; a process other than 0 whose coordinator never answers exits 3 after
+    `distributed.timeout`; as processes other than 0, neither writes any file."""
+    port = _port()
+    bad = _start(["-m", "jilc", "distributed=cluster", "distributed.num_processes=2", "distributed.process_id=5",
+                  f"hydra.run.dir={tmp_path / 'bad'}"], _env(), tmp_path)
+    cwd = tmp_path / "lonely"
+    cwd.mkdir()
+    lonely = _start(["-m", "jilc", "distributed=cluster", f"distributed.coordinator=127.0.0.1:{port}",
+                     "distributed.num_processes=2", "distributed.process_id=1", "distributed.timeout=3"], _env(), cwd)
+    (rc_bad, _, err_bad, _), (rc_lonely, _, err_lonely, _) = _wait([bad, lonely])
+    assert rc_bad == 2 and _error_lines(err_bad) == [
+        "error: distributed.process_id: must be an integer in [0, 1], got 5"], err_bad[-3000:]
+    assert not (tmp_path / "bad").exists()  # (its id is not 0: Hydra's files went to a scratch directory)
+    assert rc_lonely == distributed.EXIT_DISTRIBUTED and _error_lines(err_lonely) == [
+        f"error: distributed: process 1 could not join 2 processes through 127.0.0.1:{port} within 3 s "
+        "(is every process started, with the same coordinator and num_processes, and is the coordinator "
+        "reachable?)"], err_lonely[-3000:]
+    assert list(cwd.iterdir()) == []

@@ -25,6 +25,7 @@ process and shuts down in step.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 import threading
@@ -41,6 +42,7 @@ EXIT_DISTRIBUTED = 3  # a multi-process run failed: a peer died, the coordinator
 DEFAULT_TIMEOUT = 60  # [s] to connect every process through the coordinator
 DEFAULT_PEER_TIMEOUT = 30  # [s] without a beat from a process before the others give up on it
 _PREFIX = "jilc/"
+_LAST_WORD = 5.0  # [s] a failing process 0 waits for the others to read its failure (they stop in one line)
 
 
 class Cluster(NamedTuple):
@@ -51,7 +53,8 @@ class Cluster(NamedTuple):
     coordinator: str | None
 
 
-_state: dict = {}  # "cluster", "client", "watchdog", "stop"
+_state: dict = {}  # "cluster", "client", "watchdog", "stop", "done", "done_written", "failed", "agreements"
+_BEAT_LOCK = threading.Lock()  # one writer at a time of this process's beat
 
 
 def cluster() -> Cluster | None:
@@ -98,16 +101,30 @@ def fail(message: str, code: int = EXIT_DISTRIBUTED):
     """Print ``error: MESSAGE`` (one line) on stderr, tell the other processes, and end
     this process at once with status ``code``."""
     message = " ".join(str(message).split())
-    client, c = _state.get("client"), cluster()
-    if client is not None and c is not None:
-        with contextlib.suppress(Exception):
-            client.key_value_set(f"{_PREFIX}beat/{c.process_id}", "failed:" + message[:500], allow_overwrite=True)
-    with contextlib.suppress(Exception):
+    with contextlib.suppress(Exception):  # the line first: nothing below may come before it
         sys.stdout.flush()
-    with contextlib.suppress(Exception):
         sys.stderr.write(f"error: {message}\n")
         sys.stderr.flush()
+    client, c = _state.get("client"), cluster()
+    if client is not None and c is not None:
+        with contextlib.suppress(Exception), _BEAT_LOCK:  # the watchdog beats no more after this
+            _state["failed"] = True
+            client.key_value_set(f"{_PREFIX}beat/{c.process_id}", "failed:" + message[:500], allow_overwrite=True)
+            if c.process_id == 0:  # the coordinator goes last: JAX would abort the others when it vanished
+                _wait_for_the_others(client, c)
     os._exit(code)
+
+
+def _wait_for_the_others(client, c: Cluster, limit: float = _LAST_WORD) -> None:
+    """Until every other process has failed or finished (their watchdogs read this
+    process's failure within a beat), or ``limit`` seconds have passed."""
+    deadline = time.monotonic() + limit
+    others = {f"{_PREFIX}beat/{p}" for p in range(c.num_processes) if p != c.process_id}
+    while others and time.monotonic() < deadline:
+        beats = dict(client.key_value_dir_get(f"{_PREFIX}beat/"))
+        others = {k for k in others if not (beats.get(k) == "done" or str(beats.get(k)).startswith("failed:"))}
+        time.sleep(0.1)
+    time.sleep(0.5)  # a process that has just said it failed is on its way out: let it exit first
 
 
 def _one_line(err: BaseException) -> str:
@@ -183,6 +200,13 @@ def initialize(coordinator_address: str | None = None, num_processes: int | None
     _state.update(cluster=c, client=g.client)
     _check_counts(c, num_processes, timeout)
     _start_watchdog(c, peer_timeout)
+    try:  # every process starts its backends and the collectives now, together, not at its first operation
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("jilc: every process started")
+    except Exception as err:
+        fail(f"distributed: process {c.process_id} could not start its JAX backend with the others: "
+             f"{_one_line(err)}")
     return c
 
 
@@ -202,16 +226,20 @@ def _check_port_free(address: str) -> None:
 
 def _check_counts(c: Cluster, claimed: int | None, timeout: int) -> None:
     """Every process must have been started with the same process count."""
-    client = _state["client"]
+    client, deadline = _state["client"], time.monotonic() + timeout
     client.key_value_set(f"{_PREFIX}count/{c.process_id}", str(claimed or c.num_processes))
-    for p in range(c.num_processes):
-        try:
-            theirs = int(client.blocking_key_value_get(f"{_PREFIX}count/{p}", timeout * 1000))
-        except Exception as err:
-            fail(f"distributed: process {p} did not report within {timeout} s: {_one_line(err)}")
-        if theirs != c.num_processes:
-            fail(f"distributed.num_processes: process {p} was started with {theirs}, process {c.process_id} "
-                 f"with {c.num_processes}; every process needs the same")
+    waiting = set(range(c.num_processes))
+    while waiting:  # a count that differs is refused as soon as it is seen
+        for p in sorted(waiting):
+            with contextlib.suppress(Exception):  # not there yet
+                theirs = int(client.key_value_try_get(f"{_PREFIX}count/{p}"))
+                waiting.discard(p)
+                if theirs != c.num_processes:
+                    fail(f"distributed.num_processes: process {p} was started with {theirs}, process "
+                         f"{c.process_id} with {c.num_processes}; every process needs the same")
+        if waiting and time.monotonic() > deadline:
+            fail(f"distributed: processes {sorted(waiting)} did not report within {timeout} s")
+        time.sleep(0.02)
 
 
 def _start_watchdog(c: Cluster, peer_timeout: int) -> None:
@@ -225,9 +253,12 @@ def _start_watchdog(c: Cluster, peer_timeout: int) -> None:
         while not stop.wait(interval):
             beat += 1
             try:
-                finished = done.is_set()  # the one writer of this process's beat: a count, then "done"
-                client.key_value_set(f"{_PREFIX}beat/{c.process_id}", "done" if finished else str(beat),
-                                     allow_overwrite=True)
+                with _BEAT_LOCK:  # the writer of this process's beat: a count, then "done" (or fail's "failed:")
+                    if _state.get("failed"):
+                        return
+                    finished = done.is_set()
+                    client.key_value_set(f"{_PREFIX}beat/{c.process_id}", "done" if finished else str(beat),
+                                         allow_overwrite=True)
                 if finished:
                     done_written.set()
                 beats = dict(client.key_value_dir_get(f"{_PREFIX}beat/"))
@@ -254,31 +285,51 @@ def _start_watchdog(c: Cluster, peer_timeout: int) -> None:
     _state.update(watchdog=thread, stop=stop, done=done, done_written=done_written)
 
 
-def agree_min(values: list) -> list:
-    """The least of each value over every process (None: unknown anywhere stays
-    unknown only where every process has None). A collective: every process calls it."""
-    if process_count() == 1:
-        return list(values)
-    from jax.experimental import multihost_utils
+def _poll(keys: list, what: str, timeout: float | None = None) -> dict:
+    """The values of ``keys`` in the coordinator's store, once all are there: polled,
+    so that the watchdog runs meanwhile (a blocking get would hold Python's lock).
+    Without ``timeout`` it waits as long as the watchdog sees the others alive."""
+    client = _state["client"]
+    deadline = math.inf if timeout is None else time.monotonic() + timeout
+    while True:
+        values = {}
+        for key in keys:
+            with contextlib.suppress(Exception):  # not there yet
+                values[key] = client.key_value_try_get(key)
+        if len(values) == len(keys):
+            return values
+        if time.monotonic() > deadline:
+            fail(f"distributed: {what}: no answer within {timeout:g} s from {sorted(set(keys) - set(values))}")
+        time.sleep(0.02)
 
-    mine = np.asarray([-1 if v is None else int(v) for v in values], np.int64)
-    every = np.asarray(multihost_utils.process_allgather(mine)).reshape(-1, len(values))
+
+def agree_min(values: list) -> list:
+    """The least of each value over every process (None where no process knows it).
+    Every process must call it, as many times as the others."""
+    c = cluster()
+    if c is None:
+        return list(values)
+    n = _state["agreements"] = _state.get("agreements", 0) + 1
+    mine = ",".join("" if v is None else str(int(v)) for v in values)
+    _state["client"].key_value_set(f"{_PREFIX}agree/{n}/{c.process_id}", mine)
+    every = _poll([f"{_PREFIX}agree/{n}/{p}" for p in range(c.num_processes)], "agreeing on the memory plan")
     out = []
-    for column in every.T:
-        known = column[column >= 0]
-        out.append(int(known.min()) if known.size else None)
+    for i in range(len(values)):
+        known = [int(v.split(",")[i]) for v in every.values() if v.split(",")[i]]
+        out.append(min(known) if known else None)
     return out
 
 
-def broadcast_text(text: str | None, key: str, timeout: int = DEFAULT_TIMEOUT) -> str | None:
+def broadcast_text(text: str | None, key: str) -> str | None:
     """Process 0's ``text`` on every process (through the coordinator's store)."""
-    if process_count() == 1:
+    c = cluster()
+    if c is None:
         return text
-    client = _state["client"]
-    if is_writer():
-        client.key_value_set(f"{_PREFIX}text/{key}", text or "")
+    if c.process_id == 0:
+        _state["client"].key_value_set(f"{_PREFIX}text/{key}", text or "")
         return text
-    return client.blocking_key_value_get(f"{_PREFIX}text/{key}", timeout * 1000) or None
+    value = _poll([f"{_PREFIX}text/{key}"], f"waiting for process 0's {key}")
+    return next(iter(value.values())) or None
 
 
 @contextlib.contextmanager

@@ -18,6 +18,7 @@ backend's device count, which jilc then does not use.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 
@@ -147,8 +148,15 @@ class Placement:
     def take(self, x) -> np.ndarray:
         """Back to the host (every shard, those of other processes too), padding dropped."""
         if isinstance(x, jax.Array) and not x.is_fully_addressable:
-            from jax.experimental import multihost_utils
-
-            x = multihost_utils.process_allgather(x, tiled=True)
+            x = _replicated(NamedSharding(self.mesh, PartitionSpec()))(x)
+            # Wait with Python's lock released, so that the distributed watchdog runs meanwhile
+            # (converting an unfinished array to NumPy would wait holding it).
+            x = x.block_until_ready().addressable_data(0)
         x = np.asarray(x)
         return x[..., : self.batch] if x.ndim else x
+
+
+@functools.lru_cache(maxsize=None)
+def _replicated(sharding):
+    """The identity, its result replicated on every device of ``sharding`` (a gather)."""
+    return jax.jit(lambda x: x, out_shardings=sharding)

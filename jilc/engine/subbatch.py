@@ -121,8 +121,8 @@ def run_subbatches(batch, plan: Plan, *, K: int, traj_idx, T: float, progress, c
         part = _rows(whole, idx)._replace(next_k=next_k)
         part.active[real:] = False  # the padding runs never iterate
 
-        def sub_progress(k, info, i=i, real=real):
-            progress(k, dict(info, finished=finished + info["finished"] - (b - real), total=B,
+        def sub_progress(k, info, i=i, real=real, done=finished):
+            progress(k, dict(info, finished=done + info["finished"] - (b - real), total=B,
                              subbatch=i, subbatches=plan.count))
 
         def sub_checkpoint(state: dict, a=a, rows=rows, real=real):
