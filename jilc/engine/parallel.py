@@ -156,7 +156,7 @@ class Placement:
         return x[..., : self.batch] if x.ndim else x
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _replicated(sharding):
     """The identity, its result replicated on every device of ``sharding`` (a gather)."""
     return jax.jit(lambda x: x, out_shardings=sharding)
