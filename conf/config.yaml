@@ -17,6 +17,7 @@ defaults:
   - ilc: paper
   - output: default
   - grid: none
+  - distributed: none
   - override hydra/help: jilc
   - _self_
 

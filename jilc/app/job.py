@@ -5,13 +5,14 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from ..engine import distributed
 from ..engine.loop import run_ilc
 from ..results.atomic import staged_files
 from ..results.rows import table_rows, write_csv
 from ..results.run_dir import SUMMARY, load, save_run
 from . import checkpoint as ckpt
 from .console import Progress, format_grid_summary, format_table
-from .errors import config_error
+from .errors import ConfigError, config_error
 from .experiment import Experiment, build_experiment
 from .schema import typed_config
 
@@ -43,7 +44,17 @@ def _extra_files(exp: Experiment, figures: bool):
     return write
 
 
-def run_job(cfg: dict, outdir) -> dict:
+def _agreed(flag: bool, key: str) -> bool:
+    """Process 0's ``flag`` on every process of a multi-process run (the others must
+    see the run directory too, on a shared file system, to read what it decided)."""
+    value = distributed.broadcast_text("1" if flag else "0", key) == "1"
+    if value != flag:
+        raise ConfigError(f"resume: process {distributed.process_index()} does not see the run directory as "
+                          "process 0 does; a multi-process resume needs it on a file system every process shares")
+    return value
+
+
+def run_job(cfg: dict, outdir) -> dict | None:
     """Run one job from a config dict into ``outdir``; returns the summary.
 
     After every ``output.checkpoint_every`` iterations the loop state (u_k and the
@@ -53,15 +64,22 @@ def run_job(cfg: dict, outdir) -> dict:
     (The batching launcher, hydra_plugins/jilc_batched_launcher, runs the same steps
     with one engine call for many jobs: :func:`plan_job`, :func:`run_engine`,
     :func:`write_job`.)
+
+    In a multi-process run (:mod:`jilc.engine.distributed`) every process runs the
+    engine call and only process 0 writes (and prints); the others return None.
     """
     outdir = Path(outdir)
+    writer = distributed.is_writer()
     cfg, exp, state = plan_job(cfg, outdir)
     if state is COMPLETE:
+        if not writer:
+            return None
         print(f"complete, skipped: {outdir}")
         return load(outdir).summary
     if state is not None:
         log.info("resuming %s at iteration %d", outdir, int(state["next_k"]))
-    return write_job(cfg, exp, run_engine(cfg, exp, outdir, state), outdir)
+    result = run_engine(cfg, exp, outdir, state)
+    return write_job(cfg, exp, result, outdir) if writer else None
 
 
 COMPLETE = "complete"  # plan_job's state of a job whose results are complete (resume=true)
@@ -74,11 +92,17 @@ def plan_job(cfg: dict, outdir) -> tuple:
     outdir = Path(outdir)
     cfg = typed_config(cfg)
     exp = build_experiment(cfg)
-    if cfg["resume"] and (outdir / SUMMARY).is_file():
+    if _agreed(cfg["resume"] and (outdir / SUMMARY).is_file(), "complete"):
         return cfg, exp, COMPLETE
     path = outdir / ckpt.CHECKPOINT
-    state = ckpt.load(path, ckpt.fingerprint(cfg)) if cfg["resume"] and path.is_file() else None
+    state = ckpt.load(path, _fingerprint(cfg)) if _agreed(cfg["resume"] and path.is_file(), "checkpoint") else None
     return cfg, exp, state
+
+
+def _fingerprint(cfg: dict) -> str:
+    """The checkpoint's fingerprint: every key but ``distributed`` (how many processes
+    run the job changes no number)."""
+    return ckpt.fingerprint({k: v for k, v in cfg.items() if k != "distributed"})
 
 
 def trajectory_every(cfg: dict, exp: Experiment) -> int:
@@ -88,10 +112,11 @@ def trajectory_every(cfg: dict, exp: Experiment) -> int:
 
 def checkpointer(cfg: dict, outdir):
     """run_ilc's ``checkpoint`` callback of a job: save the state every ``output.checkpoint_every``."""
-    fp, path, save_every = ckpt.fingerprint(cfg), Path(outdir) / ckpt.CHECKPOINT, cfg["output"]["checkpoint_every"]
+    fp, path, save_every = _fingerprint(cfg), Path(outdir) / ckpt.CHECKPOINT, cfg["output"]["checkpoint_every"]
+    writer = distributed.is_writer()
 
-    def checkpoint(s: dict) -> None:
-        if save_every > 0 and int(s["next_k"]) % save_every == 0:
+    def checkpoint(s: dict) -> None:  # called in every process (the state is gathered); process 0 saves
+        if writer and save_every > 0 and int(s["next_k"]) % save_every == 0:
             ckpt.save(path, s, fp)
     return checkpoint
 
@@ -107,11 +132,13 @@ def run_engine(cfg: dict, exp: Experiment, outdir, state=None):
     outdir = Path(outdir)
     out = cfg["output"]
     log_start(exp)
-    outdir.mkdir(parents=True, exist_ok=True)
+    writer = distributed.is_writer()
+    if writer:
+        outdir.mkdir(parents=True, exist_ok=True)
     try:
         return run_ilc(exp.robot, exp.estimate, exp.gains, list(exp.algorithms),
                        save_trajectories=trajectory_every(cfg, exp),
-                       progress=Progress(exp.kwargs["max_iterations"]) if out["progress"] else None,
+                       progress=Progress(exp.kwargs["max_iterations"]) if out["progress"] and writer else None,
                        checkpoint=checkpointer(cfg, outdir), resume_from=state, **exp.kwargs)
     except ValueError as err:  # e.g. the memory check, or output.trajectory_every
         raise config_error(err) from None

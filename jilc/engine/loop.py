@@ -23,10 +23,10 @@ from ..model.reference import disturbance as paper_disturbance
 from ..model.robot import Robot
 from .batch import SMALL_BATCH, Params, Static, check_positive_int, pad_samples, prepare
 from .gains import Gains
-from .memory import check_memory
 from .parallel import Placement, choose_devices
 from .pipeline import pipelined_iterations
 from .result import IlcResult
+from .subbatch import plan_run, run_subbatches
 from .trial import make_trial, reached_goal
 
 __all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "PIPELINE_RUNS"]
@@ -176,6 +176,7 @@ def run_ilc(
     disturbance_placement="torque",
     co_margin=None,
     dtype: str = "float64",
+    memory_budget=None,
     pipeline: int | None = None,
 ) -> IlcResult:
     """Run a batch of ILC runs (BEA, CO or unconstrained) until each meets the goal.
@@ -221,6 +222,10 @@ def run_ilc(
         per run.
       dtype: "float64" (default) or "float32", the precision of the simulation and
         of u on device (results come back as float64 arrays).
+      memory_budget: bytes (or "4G") the run may use, instead of what is measured
+        (default ``$JILC_MEMORY_BUDGET``, else the free memory; see
+        :mod:`jilc.engine.memory`). A batch that does not fit runs as a sequence of
+        sub-batches with the results of one call (:mod:`jilc.engine.subbatch`).
       pipeline: consecutive trials run as one compiled call, each one sample behind
         the previous (``engine/pipeline.py``; the results are the same); default
         :func:`pipeline_width` (small batches without a checkpoint callback). With
@@ -237,7 +242,8 @@ def run_ilc(
                     save_trajectories=save_trajectories, progress=progress, checkpoint=checkpoint,
                     resume_from=resume_from, devices=devices, reference=reference,
                     disturbance=disturbance, disturbance_placement=disturbance_placement,
-                    co_margin=co_margin, dtype=dtype, pipeline=pipeline)
+                    co_margin=co_margin, dtype=dtype, memory_budget=memory_budget,
+                    pipeline=pipeline)
 
 
 def pipeline_width(B: int, devices: int, save_trajectories: int, checkpoint: bool = False) -> int:
@@ -252,27 +258,45 @@ def pipeline_width(B: int, devices: int, save_trajectories: int, checkpoint: boo
 
 
 def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories, progress,
-         checkpoint, resume_from, devices, pipeline, **batch_args) -> IlcResult:
+         checkpoint, resume_from, devices, memory_budget, pipeline, **batch_args) -> IlcResult:
     start = time.perf_counter()
     K = check_positive_int(max_iterations, "max_iterations")
     batch = prepare(robot, estimate, gains, algorithm, **batch_args)
-    st, algos = batch.st, list(batch.algorithms)
-    n, N, B, T = st.n, st.N, len(algos), batch_args["T"]
-    place = Placement(B, choose_devices(B, devices))
-    p = place.put_tree(batch.p)
+    st, B = batch.st, len(batch.algorithms)
     every = int(save_trajectories)
     if every < 0:
         raise ValueError(f"save_trajectories: must be >= 0, got {save_trajectories!r}")
-    traj_idx = np.arange(0, N + 1, every) if every else None
+    traj_idx = np.arange(0, st.N + 1, every) if every else None
     M = 0 if traj_idx is None else len(traj_idx)
-    check_memory(B, N, n, K, M)
-    P = (pipeline_width(B, place.devices, every, checkpoint is not None) if pipeline is None
+    n_devices = choose_devices(B, devices)
+    P = (pipeline_width(B, n_devices, every, checkpoint is not None) if pipeline is None
          else check_positive_int(pipeline, "pipeline"))
-    if P > 1 and (every or place.devices > 1):
+    if P > 1 and (every or n_devices > 1):
         raise ValueError(f"pipeline: {P} trials per call need one device and save_trajectories=0")
+    plan = plan_run(B, st.N, st.n, K, M, devices=n_devices, checkpoint=checkpoint is not None,
+                    resume_from=resume_from, memory_budget=memory_budget)
+    if plan.count > 1 or (resume_from is not None and "subbatch_size" in resume_from):
+        return run_subbatches(batch, plan, K=K, traj_idx=traj_idx, T=batch_args["T"], progress=progress,
+                              checkpoint=checkpoint, resume_from=resume_from, devices=n_devices, start=start)
+    s = LoopState.initial(B, st.N, st.n, K, M) if resume_from is None else LoopState.from_dict(
+        resume_from, B, st.N, st.n, K, M)
+    s, u_final, q_last = _loop(batch, s, K=K, traj_idx=traj_idx, T=batch_args["T"], progress=progress,
+                               checkpoint=checkpoint, devices=n_devices, pipeline=P)
+    return _result(batch, s, u_final, q_last, traj_idx, start)
 
-    s = LoopState.initial(B, N, n, K, M) if resume_from is None else LoopState.from_dict(
-        resume_from, B, N, n, K, M)
+
+def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices, pipeline: int = 1) -> tuple:
+    """The iteration loop of one batch (the one call, or one sub-batch) from the state ``s``;
+    ``pipeline`` trials per compiled call.
+
+    Returns the final state, and the feed-forward u and positions q (B, N+1, n) of
+    each run's last trial.
+    """
+    st, algos = batch.st, list(batch.algorithms)
+    n, N, B = st.n, st.N, len(algos)
+    every = traj_idx is not None  # trajectories saved: every trial records its positions
+    place = Placement(B, devices)
+    p = place.put_tree(batch.p)
     if s.u is None:
         u = tuple(place.zeros((st.samples, B), st.dtype) for _ in range(n))
     else:
@@ -296,7 +320,7 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
             s = s._replace(u=np.stack([np.asarray(place.take(x)[: N + 1], np.float64) for x in u], axis=-1))
             checkpoint(s.to_dict())
 
-    k = s.next_k
+    P, k = pipeline, s.next_k
     while k < K and s.active.any():
         if P == 1:
             u, stats, goal, q_k = _iteration(st, p, u, place.put(s.active, fill=False), k == K - 1,
@@ -304,7 +328,7 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
             stats = jax.tree_util.tree_map(place.take, stats)
             s = s.record(k, stats, place.take(goal), st, T, traj_idx, runs_first(q_k) if every else None)
             report(k)
-        else:  # trials k .. k+P-1 in one call; those after a run's last are discarded
+        else:  # trials k .. k+P-1 in one call (one device); those after a run's last are discarded
             u, stats, goal = pipelined_iterations(st, P, p, u, place.put(s.active, fill=False), K - k)
             stats, goal = jax.tree_util.tree_map(np.asarray, (stats, goal))
             for q in range(min(P, K - k)):
@@ -314,7 +338,6 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
                 report(k + q)
         save(u)
         k = s.next_k
-    K_run = int(s.iterations.max()) + 1
 
     u_final, q_last = runs_first(u), s.q_last
     if not every:
@@ -325,15 +348,20 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
         del u
         q_last = runs_first(q_traj)
         del q_traj
+    return s, u_final, q_last
 
+
+def _result(batch, s: LoopState, u_final, q_last, traj_idx, start) -> IlcResult:
+    """The :class:`IlcResult` of a batch from its final loop state."""
+    st, K_run = batch.st, int(s.iterations.max()) + 1
     return IlcResult(
-        algorithm=tuple(algos), iterations=s.iterations, trials=s.iterations + 1,
+        algorithm=tuple(batch.algorithms), iterations=s.iterations, trials=s.iterations + 1,
         converged=s.converged, diverged=s.diverged,
         stop_time=s.stop_time[:, :K_run], cut=s.cut[:, :K_run], stop_joint=s.stop_joint[:, :K_run],
         max_abs_error=s.max_abs_error[:, :K_run], error_norm_max=s.error_norm_max[:, :K_run],
         excursion=_excursions(s.excursion[:, :K_run], st.dt_eff),
         placement=tuple(batch.placements),
-        u=u_final, q=q_last, t=np.arange(N + 1) * st.dt_eff,
+        u=u_final, q=q_last, t=np.arange(st.N + 1) * st.dt_eff,
         traj=None if s.traj is None else s.traj[:, :K_run],
         traj_t=None if traj_idx is None else traj_idx * st.dt_eff,
         gains=batch.gains, eps=batch.eps, mu=batch.mu, q_min=batch.q_min, q_max=batch.q_max,
