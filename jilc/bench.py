@@ -350,6 +350,9 @@ def main(argv=None) -> int:
                              "beside the folded fixed-robot path")
     parser.add_argument("--peers", nargs="*", default=list(PEER_RATIOS), choices=list(PEER_RATIOS),
                         help="peers timed at every --batch and the --single-dt run (none: skip them)")
+    parser.add_argument("--peer-max-batch", type=int, default=1024,
+                        help="the peers are timed at the --batch sizes up to this one (the Numba peer's "
+                             "two feed-forwards at batch 4096 alone take 1.2 GB)")
     parser.add_argument("--numpy-peer-samples", type=int, default=2000,
                         help="the NumPy peer is timed on min(this, max(100, "
                              f"{NUMPY_PEER_STEPS} / B)) samples, extrapolated per trial-step")
@@ -414,7 +417,8 @@ def main(argv=None) -> int:
     peers = peer_settings()
     if "numba" in args.peers and not peers["numba"]["available"]:
         print(f"numba peer: unavailable (numba is not installed: {peers['numba']['install']})", file=sys.stderr)
-    cases = [(B, args.dt, args.substeps) for B in args.batch] + ([(1, args.single_dt, 1)] if args.single_dt else [])
+    cases = ([(B, args.dt, args.substeps) for B in args.batch if B <= args.peer_max_batch]
+             + ([(1, args.single_dt, 1)] if args.single_dt else []))
     for impl in args.peers:
         if impl == "numba" and not peers["numba"]["available"]:
             continue
