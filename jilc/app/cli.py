@@ -29,7 +29,7 @@ from .job import run_job
 from .paths import CONFIG_DIR, hydra_argv
 from .sweep import FAILED, presets_help
 
-__all__ = ["main", "cli", "hydra_app", "compose_error", "guarded_job", "worker_environment", "setup_worker",
+__all__ = ["main", "cli", "hydra_app", "compose_error", "guarded_job", "tool_task", "worker_environment", "setup_worker",
            "Interrupted", "EXIT_CONFIG", "EXIT_SIGNAL", "raise_interrupted"]
 
 EXIT_CONFIG = 2  # a bad config value
@@ -71,6 +71,32 @@ def _job(plain: dict, outdir: Path, multirun: bool) -> None:
         distributed.finish()
         return
     run_job(plain, outdir)
+
+
+def tool_task(run, interrupted):
+    """The Hydra task function of a jilc tool (``python -m jilc.calibrate``,
+    ``python -m jilc.tune``): the config as a plain dict, then ``run(plain, outdir)``
+    with the app's exit statuses. A ValueError (every bad value names its key) is one
+    ``error: ...`` line and exit 2; SIGTERM/SIGINT print ``interrupted(outdir)``, what
+    the tool left and how to go on, and exit 143/130."""
+    def main(cfg) -> None:
+        from hydra.core.hydra_config import HydraConfig
+        from omegaconf import OmegaConf
+
+        logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
+        outdir = Path(HydraConfig.get().runtime.output_dir)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, raise_interrupted)
+        plain = OmegaConf.to_container(cfg, resolve=True)
+        try:
+            run(plain, outdir)
+        except ValueError as err:  # ConfigError is one
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(EXIT_CONFIG)
+        except Interrupted as err:
+            print(f"\ninterrupted ({err}); {interrupted(outdir)}", file=sys.stderr)
+            sys.exit(EXIT_SIGNAL[str(err)])
+    return main
 
 
 def guarded_job(job, plain: dict, outdir: Path, multirun: bool):
