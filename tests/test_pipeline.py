@@ -55,6 +55,14 @@ def test_pipelined_batch_equals_one_trial_per_call_bit_for_bit():
         _assert_same(_run(gains, algos, pipeline=P, **CASE), one)
 
 
+def test_a_trial_shorter_than_the_pipeline_is_run_to_its_end():
+    """11 samples (N + 1 not a whole number of the pipeline's chunks) and 8 trials per
+    call: the last trial needs 18 steps, more than the samples' own chunks hold."""
+    gains, kw = jilc.stack_gains(SETS[:2]), dict(dt=0.01, T=0.1, max_iterations=10, mu=1e-9)
+    one = _run(gains, ["ilc", "ilc"], pipeline=1, **kw)
+    _assert_same(_run(gains, ["ilc", "ilc"], pipeline=8, **kw), one)
+
+
 def test_pipelined_single_run_equals_the_loop_to_rounding():
     for algo, g in (("ilc", SETS[2]), ("co", SETS[0])):
         one = _run(g, algo, pipeline=1, **CASE)

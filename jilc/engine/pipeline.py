@@ -50,7 +50,7 @@ def _trials(st: Static, P: int, p: Params, u, active):
     pv, V = _tile(p, P), P * B
     m = models(st, pv)
     lag = jnp.repeat(jnp.arange(P, dtype=jnp.int32), B)  # (V,) each column's trial p
-    steps = st.samples + -(-(P - 1) // C) * C  # trial P - 1 reaches the last sample
+    steps = -(-(st.samples + P - 1) // C) * C  # whole chunks in which trial P - 1 reaches the last sample
     u_in = tuple(jnp.pad(x, ((0, steps - st.samples), (0, 0))) for x in u)
 
     def body(state, xs):
