@@ -65,13 +65,13 @@ def kernels_per_sample(B: int) -> int:
     return _inner_kernels(_iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text())
 
 
-@pytest.mark.parametrize("B,expected", [(1, 27), (64, 26)])
+@pytest.mark.parametrize("B,expected", [(1, 18), (64, 17)])
 def test_kernels_per_sample_as_the_readme_states(B, expected):
     assert kernels_per_sample(B) == expected
 
 
 def test_pipelined_step_costs_the_kernels_of_one_sample_plus_its_u_handoff():
-    """8 trials of one run per call: one step is one sample of 8 runs, with 29 kernels
-    (the single trial's 27, plus one concatenate per joint that hands trial p - 1's
-    u over to trial p, less the per-sample dynamic slice of u)."""
-    assert pipelined_kernels_per_sample(1, 8) == 29
+    """8 trials of one run per call: one step is one sample of 8 runs, with 19 kernels
+    (the single trial's 18, less its slice of the sample index, plus the concatenate
+    that hands trial p - 1's u over to trial p and the (n, P B) u it carries)."""
+    assert pipelined_kernels_per_sample(1, 8) == 19

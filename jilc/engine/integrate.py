@@ -26,7 +26,7 @@ def _axpy(a, x, y):
     return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
 
 
-def rk4_stages(f: Callable, y, h, *, k1=None, aux: Any = None):
+def rk4_stages(f: Callable, y, h, *, k1=None, y2=None, aux: Any = None):
     """One classic RK4 step of y' = f, with the vector field given per stage.
 
     Args:
@@ -38,6 +38,8 @@ def rk4_stages(f: Callable, y, h, *, k1=None, aux: Any = None):
       h: () step size.
       k1: f's first stage when the caller already has it (f is then called for
         stages 1..3 only, the first of them with ``aux``).
+      y2: the second stage's state y + h/2 k1 when the caller already has it (a
+        value it computed with k1, see ``engine/trial.py``); default computed here.
       aux: passed to the first stage evaluated.
 
     Returns:
@@ -45,7 +47,7 @@ def rk4_stages(f: Callable, y, h, *, k1=None, aux: Any = None):
     """
     if k1 is None:
         k1, aux = f(0, y, aux)
-    k2, aux = f(1, _axpy(0.5 * h, k1, y), aux)
+    k2, aux = f(1, _axpy(0.5 * h, k1, y) if y2 is None else y2, aux)
     k3, aux = f(2, _axpy(0.5 * h, k2, y), aux)
     k4, aux = f(3, _axpy(h, k3, y), aux)
     return jax.tree_util.tree_map(

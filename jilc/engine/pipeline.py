@@ -51,17 +51,19 @@ def _trials(st: Static, P: int, p: Params, u, active):
     m = models(st, pv)
     lag = jnp.repeat(jnp.arange(P, dtype=jnp.int32), B)  # (V,) each column's trial p
     steps = -(-(st.samples + P - 1) // C) * C  # whole chunks in which trial P - 1 reaches the last sample
-    u_in = tuple(jnp.pad(x, ((0, steps - st.samples), (0, 0))) for x in u)
+    u_in = jnp.pad(jnp.stack(u, axis=1), ((0, steps - st.samples), (0, 0), (0, 0)))  # (steps, n, B)
 
     def body(state, xs):
         packed, flight = state
         s, u_s = xs
         j = s - lag
         # trial 0 reads u_k; trial p what trial p - 1 emitted one step earlier
-        u_j = [jnp.concatenate([u_s[i], flight[i][:V - B]]) for i in range(n)]
+        u_all = jnp.concatenate([u_s, flight[:, :V - B]], axis=1)  # (n, V), one kernel
+        u_j = [u_all[i] for i in range(n)]
         c, (u_next, _) = sample(st, pv, m, Carry.unpack(packed, n), j, u_j, False,
                                 on_grid=(j >= 0) & (j <= st.N))
-        return (c.pack(), tuple(u_next)), u_next
+        u_next = jnp.stack(u_next)  # (n, V): one write of the scan's output instead of n
+        return (c.pack(), u_next), u_next
 
     def more(state):
         k, (packed, _), _ = state
@@ -71,12 +73,12 @@ def _trials(st: Static, P: int, p: Params, u, active):
         k, carry, out = state
         start = k * C
         xs = (start + jnp.arange(C, dtype=jnp.int32),
-              tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u_in))
+              jax.lax.dynamic_slice_in_dim(u_in, start, C))
         carry, u_c = jax.lax.scan(body, carry, xs)
-        out = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(out, u_c))
+        out = tuple(jax.lax.dynamic_update_slice_in_dim(x, u_c[:, i], start, 0) for i, x in enumerate(out))
         return k + 1, carry, out
 
-    flight = tuple(jnp.zeros((V,), st.dtype) for _ in range(n))
+    flight = jnp.zeros((n, V), st.dtype)
     state = (jnp.asarray(0, jnp.int32), (initial_carry(st, jnp.concatenate([active] * P)).pack(), flight),
              tuple(jnp.zeros((steps, V), st.dtype) for _ in range(n)))
     k_end, (packed, _), out = jax.lax.while_loop(more, chunk, state)

@@ -87,9 +87,9 @@ class Carry(NamedTuple):
         return self.status == Status.ALIVE
 
     def pack(self) -> tuple:
-        """(floats, ints): one array per dtype. The sample's tie writes the carry in one
-        fusion and one concatenate per dtype puts it back (separate leaves cost one
-        copy kernel each per sample)."""
+        """(floats, ints): one array per dtype. The sample's ties write the carry and
+        one concatenate per dtype puts it back (separate leaves cost one copy kernel
+        each per sample)."""
         floats = [*self.q, *self.qd, *self.max_abs, self.norm_max, *self.q_rec,
                   self.cylinder.excess, self.box.excess]
         ints = [self.status, self.j_star, self.stop_joint, self.cylinder.samples, self.cylinder.joint,
@@ -146,6 +146,7 @@ class Stage(NamedTuple):
     eta: list  # n x (B,) the scaled disturbance
     extra: object  # the caller's values materialised with the stage
     ydd: list  # n x (B,) measured acceleration y'' (the learning update's q''_j)
+    ahead: list | None  # n x (B,) q' + a q'' (the next RK4 stage's velocity, when asked for)
 
 
 def _mat(M, x, diagonal: bool = False):
@@ -197,17 +198,20 @@ def stage_signals(st: Static, t, substeps: int) -> list:
 
 
 def stage(st: Static, p: Params, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None,
-          extra=None) -> Stage:
+          extra=None, ahead=None) -> Stage:
     """True q'' under u_k(t_j) + feedback (3.1) + disturbance (3.7); also Ahat(y).
 
     ``sig`` holds the reference and disturbance at the stage time; ``eta`` optionally
-    the scaled disturbance of that time, from an earlier stage.
+    the scaled disturbance of that time, from an earlier stage; ``ahead`` a step a
+    for which the stage also returns q' + a q'' (the next RK4 stage's velocity; n <= 3,
+    else None).
 
     The stage is one multi-output fusion (``la.tie``): kinematics, A(q), Ahat(q),
-    the RNEA bias forces, the control and Cramer's rule up to its division are
-    computed once, and only q'' in two parts (see ``la.adjugate_solve``), Ahat when
-    the learning update needs it, the scaled disturbance, and ``extra`` (values of
-    the caller's that would otherwise be kernels of their own) are materialised.
+    the RNEA bias forces, the control and Cramer's rule are computed once, and only
+    q'' (one division per joint, each with a single user: XLA's CPU backend keeps
+    a division with several users out of its consumers' fusions), q' + a q'', Ahat
+    when the learning update needs it, the scaled disturbance, and ``extra`` (values
+    of the caller's that would otherwise be kernels of their own) are materialised.
     """
     n, robot, estimate = st.n, m.robot, m.estimate
     q_d, qd_d, qdd_d, eta_t = sig[:4]
@@ -234,28 +238,40 @@ def stage(st: Static, p: Params, m: Models, u_j, sig, q, qd, keep_Ahat=False, et
     else:
         rhs = [u_j[i] + fb[i] + torque[i] - bias[i] - fric[i] for i in range(n)]
     Ahat_low = la.lower(Ahat) if keep_Ahat else None
+
+    def accelerate(qdd, eta, scale=1.0):  # torque A(q) eta: q'' gains eta itself
+        acceleration = _placed(st, p, ACCELERATION, eta)
+        return qdd if acceleration is None else [qdd[i] + scale * acceleration[i] for i in range(n)]
+
+    def velocity_ahead(qdd):
+        return None if ahead is None else [qd[i] + ahead * qdd[i] for i in range(n)]
+
     if not st.tie:
-        qdd = la.spd_solve(A, rhs)
-    elif n <= 3:  # the fusion ends at x = num * r (Cramer), its consumers multiply
-        num, r, Ahat_low, eta, extra = la.tie((*la.adjugate_solve(A, rhs), Ahat_low, eta, extra))
-        qdd = [la.mul(x, r) for x in num]
+        qdd = accelerate(la.spd_solve(A, rhs), eta)
+        v_ahead = velocity_ahead(qdd)
+    elif n <= 3:  # the fusion ends at q'' = adj(A) rhs / det A (Cramer)
+        num, det = la.adjugate_parts(A, rhs)
+        qdd = accelerate([x / det for x in num], eta)
+        # q' + a q'' divides again: a division with two users would leave the fusion
+        v_ahead = None if ahead is None else [
+            qd[i] + x for i, x in enumerate(accelerate([(ahead * x) / det for x in num], eta, ahead))]
+        qdd, v_ahead, Ahat_low, eta, extra = la.tie((qdd, v_ahead, Ahat_low, eta, extra))
     else:  # Cholesky: n square roots and divisions, each materialised by a tie
         A_low, rhs, Ahat_low, eta, extra = la.tie((la.lower(A), rhs, Ahat_low, eta, extra))
-        qdd = la.tie(la.spd_solve(la.symmetric(A_low), rhs))
-    acceleration = _placed(st, p, ACCELERATION, eta)  # torque A(q) eta: q'' gains eta itself
-    if acceleration is not None:
-        qdd = [qdd[i] + acceleration[i] for i in range(n)]
+        qdd, v_ahead = la.tie(accelerate(la.spd_solve(la.symmetric(A_low), rhs), eta)), None
     Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
     ydd = qdd if ydd_offset is None else [qdd[i] + ydd_offset[i] for i in range(n)]
-    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd)
+    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead)
 
 
-def rk4_substep(st: Static, p: Params, m: Models, u_j, sig, q, qd, qdd=None):
+def rk4_substep(st: Static, p: Params, m: Models, u_j, sig, q, qd, qdd=None, qd2=None):
     """One RK4 step of h = dt / substeps of the closed loop (3.1) with u_k(t_j) held.
 
     ``sig`` are the signals at the step's start, middle and end; ``qdd`` the first
-    stage's q'' when already known. Stage 3 is at the time of stage 2 and takes its
-    scaled disturbance (a value with two users would be a kernel of its own).
+    stage's q'' when already known, and ``qd2`` = q' + h/2 q'' with it (the second
+    stage's velocity, materialised by the first stage). Stage 3 is at the time of
+    stage 2 and takes its scaled disturbance (a value with two users would be a
+    kernel of its own).
     """
     which = (0, 1, 1, 2)  # the signal of each stage time (RK4 nodes 0, 1/2, 1/2, 1)
 
@@ -263,13 +279,16 @@ def rk4_substep(st: Static, p: Params, m: Models, u_j, sig, q, qd, qdd=None):
         out = stage(st, p, m, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None)
         return (y[1], out.qdd), out.eta
 
-    q, qd = rk4_stages(field, (list(q), list(qd)), st.dt_eff / st.substeps,
-                       k1=None if qdd is None else (list(qd), qdd))
+    h = st.dt_eff / st.substeps
+    k1 = None if qdd is None else (list(qd), qdd)
+    y2 = None if qd2 is None else ([q[i] + (0.5 * h) * qd[i] for i in range(st.n)], qd2)
+    q, qd = rk4_stages(field, (list(q), list(qd)), h, k1=k1, y2=y2)
     return list(q), list(qd)
 
 
-def integrate(st: Static, p: Params, m: Models, u_j, sig, q, qd, qdd, t):
-    """``substeps`` RK4 steps from t_j = ``t`` (ZOH of u_k(t_j)); ``qdd`` = q''_j.
+def integrate(st: Static, p: Params, m: Models, u_j, sig, q, qd, qdd, t, qd2=None):
+    """``substeps`` RK4 steps from t_j = ``t`` (ZOH of u_k(t_j)); ``qdd`` = q''_j and
+    ``qd2`` = q'_j + h/2 q''_j (h = dt / substeps) when the caller has it.
 
     ``sig[m]`` are the signals at t_j + m h / 2 for the substeps written out: all of
     them up to UNROLL_SUBSTEPS substeps, else the first; the others run in a
@@ -277,9 +296,9 @@ def integrate(st: Static, p: Params, m: Models, u_j, sig, q, qd, qdd, t):
     """
     if st.substeps <= UNROLL_SUBSTEPS:
         for s in range(st.substeps):
-            q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, qdd if s == 0 else None)
+            q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, *((qdd, qd2) if s == 0 else ()))
         return q, qd
-    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd)
+    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd, qd2)
     h = st.dt_eff / st.substeps
 
     def substep(s, state):
@@ -416,32 +435,41 @@ def sample(st: Static, p: Params, m: Models, c: Carry, j, u_j, record: bool, on_
     # ||e|| of the sampled output is materialised with the first stage (a square
     # root with several users would be a kernel of its own).
     norm_e = jnp.sqrt(sum((sig[0][0][i] - y[i]) ** 2 for i in range(n)))
-    x = stage(st, p, m, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=True, extra=norm_e)
+    x = stage(st, p, m, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=True, extra=norm_e,
+              ahead=0.5 * (st.dt_eff / st.substeps))
     norm_e = x.extra
 
     excess = box_excess(p, y)
     cut, diverged, joint = check_constraint(p, c, x, excess, norm_e, alive)
     sampled = alive & ~diverged  # the measured samples 0..j*
     max_abs, norm_max, q_rec = update_statistics(c, x, y, norm_e, sampled)
-    # The excursions get a fusion of their own: inside the sample's tie below they
-    # made XLA materialise the position rows as 3 extra kernels (measured; 1 here).
-    cylinder, box = la.tie(excursions(p, c, x, excess, norm_e, sampled))
     stopped = cut | diverged
-    learns = alive & ~stopped
+    # The stop rules' outcome and the excursions get a fusion of their own: inside
+    # the sample's ties below the excursions made XLA materialise the position rows
+    # as 3 extra kernels (measured; 1 here). The mask of the runs that learn, read by
+    # many fusions, is materialised with them.
+    status = jnp.where(cut, Status.CUT, jnp.where(diverged, Status.DIVERGED, c.status)).astype(jnp.int32)
+    j_star = jnp.where(stopped, j, c.j_star).astype(jnp.int32)
+    stop_joint = jnp.where(cut, joint, c.stop_joint).astype(jnp.int32)
+    cylinder, box, learns, status, j_star, stop_joint = la.tie(
+        (*excursions(p, c, x, excess, norm_e, sampled), alive & ~stopped, status, j_star, stop_joint))
     u_next = learning_update(st, p, u_j, x, learns)
-    q_new, qd_new = integrate(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t)
+    q_new, qd_new = integrate(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t, x.ahead)
 
-    status = jnp.where(cut, Status.CUT, jnp.where(diverged, Status.DIVERGED, c.status))
     c = Carry(
         q=tuple(jnp.where(learns, q_new[i], c.q[i]) for i in range(n)),  # frozen after j*
         qd=tuple(jnp.where(learns, qd_new[i], c.qd[i]) for i in range(n)),
-        max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status.astype(jnp.int32),
-        j_star=jnp.where(stopped, j, c.j_star), stop_joint=jnp.where(cut, joint, c.stop_joint),
-        cylinder=cylinder, box=box,
+        max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status,
+        j_star=j_star, stop_joint=stop_joint, cylinder=cylinder, box=box,
     )
     out = (u_next, q_rec if record else None)
-    if st.tie:  # everything the sample emits, in one fusion
-        c, out = la.tie((c, out))
+    if st.tie:  # what the sample emits, in three more fusions of at most 7 outputs
+        # (one fusion of all 25, of two dtypes, was compiled to scalar code: 45 % of a
+        # sample at batch 1024, measured with jax.profiler; these are vectorised)
+        q, qd = la.tie((c.q, c.qd))
+        max_abs, norm_max, q_rec = la.tie((c.max_abs, c.norm_max, c.q_rec))
+        out = la.tie(out)
+        c = c._replace(q=q, qd=qd, max_abs=max_abs, norm_max=norm_max, q_rec=q_rec)
     return c, out
 
 
@@ -480,8 +508,9 @@ def make_trial(st: Static):
 
         def body(packed, xs):
             j, u_j = xs
-            c, out = sample(st, p, m, Carry.unpack(packed, n), j, list(u_j), record)
-            return c.pack(), out
+            c, (u_next, q_rec) = sample(st, p, m, Carry.unpack(packed, n), j, list(u_j), record)
+            # one (n, B) row per sample: one write of the scan's output instead of n
+            return c.pack(), (jnp.stack(u_next), None if q_rec is None else jnp.stack(q_rec))
 
         def more(state):
             k, packed, _, _ = state
@@ -493,6 +522,8 @@ def make_trial(st: Static):
             js = start + jnp.arange(C, dtype=jnp.int32)
             u_c = tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u)
             packed, (u_c, q_c) = jax.lax.scan(body, packed, (js, u_c))
+            u_c = tuple(u_c[:, i] for i in range(n))
+            q_c = None if q_c is None else tuple(q_c[:, i] for i in range(n))
             if learn:
                 u_next = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(u_next, u_c))
             if record:

@@ -175,15 +175,20 @@ def adjugate_solve(A: Sequence[Sequence], b: Sequence) -> tuple:
     user: r can be materialised with the other outputs of the fusion that
     computes A (see :func:`tie`), and each consumer forms x = num * r itself.
     """
+    num, det = adjugate_parts(A, b)
+    return num, 1.0 / det
+
+
+def adjugate_parts(A: Sequence[Sequence], b: Sequence) -> tuple:
+    """(adj(A) b, det A) for n <= 3 (lower triangle of A read): x = adj(A) b / det A."""
     n = len(b)
     if n == 1:
-        return [b[0]], 1.0 / A[0][0]
+        return [b[0]], A[0][0]
     if n == 2:
         a, c, d = A[0][0], A[1][0], A[1][1]
-        r = 1.0 / sub(mul(a, d), mul(c, c))
-        return [sub(mul(d, b[0]), mul(c, b[1])), sub(mul(a, b[1]), mul(c, b[0]))], r
+        return [sub(mul(d, b[0]), mul(c, b[1])), sub(mul(a, b[1]), mul(c, b[0]))], sub(mul(a, d), mul(c, c))
     if n != 3:
-        raise ValueError(f"adjugate_solve: n must be 1, 2 or 3, got {n}")
+        raise ValueError(f"adjugate_parts: n must be 1, 2 or 3, got {n}")
     a, bb, c, d, e, f = A[0][0], A[1][0], A[2][0], A[1][1], A[2][1], A[2][2]
     c00 = sub(mul(d, f), mul(e, e))
     c01 = sub(mul(c, e), mul(bb, f))
@@ -191,9 +196,9 @@ def adjugate_solve(A: Sequence[Sequence], b: Sequence) -> tuple:
     c11 = sub(mul(a, f), mul(c, c))
     c12 = sub(mul(bb, c), mul(a, e))
     c22 = sub(mul(a, d), mul(bb, bb))
-    r = 1.0 / total([mul(a, c00), mul(bb, c01), mul(c, c02)])
+    det = total([mul(a, c00), mul(bb, c01), mul(c, c02)])
     adj = ((c00, c01, c02), (c01, c11, c12), (c02, c12, c22))
-    return [dot(row, b) for row in adj], r
+    return [dot(row, b) for row in adj], det
 
 
 def cholesky_solve(A: Sequence[Sequence], b: Sequence) -> list:
