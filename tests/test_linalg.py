@@ -65,6 +65,11 @@ def test_adjugate_solve_parts_solve_the_system(n):
     np.testing.assert_allclose(x, np.linalg.solve(A, b[..., None])[..., 0], rtol=1e-12)
     with pytest.raises(ValueError, match="n must be 1, 2 or 3"):
         la.adjugate_solve([[1.0] * 4] * 4, [1.0] * 4)
+    # the engine's form: adj(A) b and det A, divided per entry
+    num, det = la.adjugate_parts(nested, [b[:, i] for i in range(n)])
+    np.testing.assert_allclose(np.asarray(det), np.linalg.det(A), rtol=1e-12)
+    x = np.stack([np.asarray(v / det) for v in num], axis=-1)
+    np.testing.assert_allclose(x, np.linalg.solve(A, b[..., None])[..., 0], rtol=1e-12)
 
 
 def test_paper_arm_dynamics_do_not_depend_on_the_first_joint_bitwise():

@@ -169,11 +169,11 @@ def spd_solve(A: Sequence[Sequence], b: Sequence) -> list:
 
 def adjugate_solve(A: Sequence[Sequence], b: Sequence) -> tuple:
     """Cramer's rule for n <= 3 in two parts: x = num * r with num = adj(A) b and
-    r = 1 / det A (lower triangle of A read).
+    r = 1 / det A (lower triangle of A read): one division.
 
-    Handing over (num, r) instead of x keeps the one division with a single
-    user: r can be materialised with the other outputs of the fusion that
-    computes A (see :func:`tie`), and each consumer forms x = num * r itself.
+    Inside a fused engine stage the trial divides each num_i by det A instead
+    (:func:`adjugate_parts`): r would be a division with several users, which
+    XLA's CPU backend keeps out of its consumers' fusions.
     """
     num, det = adjugate_parts(A, b)
     return num, 1.0 / det
