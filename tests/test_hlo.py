@@ -75,3 +75,37 @@ def test_pipelined_step_costs_the_kernels_of_one_sample_plus_its_u_handoff():
     (the single trial's 18, less its slice of the sample index, plus the concatenate
     that hands trial p - 1's u over to trial p and the (n, P B) u it carries)."""
     assert pipelined_kernels_per_sample(1, 8) == 19
+
+
+def inner_op_counts(B: int) -> dict:
+    """Per-run float64 ops of one sample: every (B,)-shaped op in the fusions the
+    innermost loop body calls (README, "Where the time goes")."""
+    batch = _paper_batch(B)
+    place = Placement(B, 1)
+    u = tuple(place.zeros((batch.st.samples, B), "float64") for _ in range(3))
+    active = place.put(np.ones((B,), bool), fill=False)
+    text = _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text()
+    comps = _computations(text)
+    bodies = re.findall(r"while\(.*?body=%([\w.\-]+)", text)
+    todo = [b for b in bodies if not any(" while(" in line for line in comps[b])]
+    seen = []
+    while todo:
+        name = todo.pop()
+        if name not in seen:
+            seen.append(name)
+            todo += [c for line in comps[name] for c in re.findall(r"calls=%([\w.\-]+)", line)]
+    counts = {}
+    for name in seen:
+        for line in comps[name]:
+            m = re.match(rf"\s*(?:ROOT )?%[\w.\-]+ = f64\[{B}\]\S* ([\w\-]+)\(", line)
+            if m:
+                counts[m.group(1)] = counts.get(m.group(1), 0) + 1
+    return counts
+
+
+def test_divisions_per_sample_as_the_readme_states():
+    """One division per joint and stage (Cramer's rule divided per entry inside each
+    stage's fusion), 3 more in the first stage for q' + h/2 q'', and one square root."""
+    counts = inner_op_counts(1024)
+    assert counts.get("divide") == 15
+    assert counts.get("sqrt") == 1
