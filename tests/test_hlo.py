@@ -31,13 +31,19 @@ def _computations(text: str) -> dict:
     return out
 
 
-def _inner_kernels(text: str) -> int:
-    """Kernels of the innermost loop body (one sample) of a compiled program."""
+def _inner_body(text: str) -> tuple:
+    """(computations, name of the innermost loop body: one sample) of a compiled program."""
     comps = _computations(text)
     bodies = re.findall(r"while\(.*?body=%([\w.\-]+)", text)
     inner = [b for b in bodies if not any(" while(" in line for line in comps[b])]
     assert len(inner) == 1, inner
-    ops = [re.match(r"\s*(?:ROOT )?%[\w.\-]+ = \S.*? ([\w\-]+)\(", line) for line in comps[inner[0]]]
+    return comps, inner[0]
+
+
+def _inner_kernels(text: str) -> int:
+    """Kernels of the innermost loop body (one sample) of a compiled program."""
+    comps, inner = _inner_body(text)
+    ops = [re.match(r"\s*(?:ROOT )?%[\w.\-]+ = \S.*? ([\w\-]+)\(", line) for line in comps[inner]]
     return sum(1 for m in ops if m and m.group(1) not in NOT_KERNELS)
 
 
@@ -56,13 +62,18 @@ def pipelined_kernels_per_sample(B: int, P: int) -> int:
     return _inner_kernels(text)
 
 
-def kernels_per_sample(B: int) -> int:
-    """Kernels of the innermost loop body (one sample) of the compiled batched iteration."""
+def _iteration_text(B: int, devices=None) -> str:
+    """The optimized HLO of the batched iteration of B paper-arm runs."""
     batch = _paper_batch(B)
-    place = Placement(B, choose_devices(B, None))
+    place = Placement(B, choose_devices(B, devices))
     u = tuple(place.zeros((batch.st.samples, B), "float64") for _ in range(3))
     active = place.put(np.ones((B,), bool), fill=False)
-    return _inner_kernels(_iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text())
+    return _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text()
+
+
+def kernels_per_sample(B: int) -> int:
+    """Kernels of the innermost loop body (one sample) of the compiled batched iteration."""
+    return _inner_kernels(_iteration_text(B))
 
 
 @pytest.mark.parametrize("B,expected", [(1, 18), (64, 17)])
@@ -80,15 +91,8 @@ def test_pipelined_step_costs_the_kernels_of_one_sample_plus_its_u_handoff():
 def inner_op_counts(B: int) -> dict:
     """Per-run float64 ops of one sample: every (B,)-shaped op in the fusions the
     innermost loop body calls (README, "Where the time goes")."""
-    batch = _paper_batch(B)
-    place = Placement(B, 1)
-    u = tuple(place.zeros((batch.st.samples, B), "float64") for _ in range(3))
-    active = place.put(np.ones((B,), bool), fill=False)
-    text = _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text()
-    comps = _computations(text)
-    bodies = re.findall(r"while\(.*?body=%([\w.\-]+)", text)
-    todo = [b for b in bodies if not any(" while(" in line for line in comps[b])]
-    seen = []
+    comps, inner = _inner_body(_iteration_text(B, devices=1))
+    todo, seen = [inner], []
     while todo:
         name = todo.pop()
         if name not in seen:

@@ -243,12 +243,9 @@ def stage(st: Static, p: Params, m: Models, u_j, sig, q, qd, keep_Ahat=False, et
         acceleration = _placed(st, p, ACCELERATION, eta)
         return qdd if acceleration is None else [qdd[i] + scale * acceleration[i] for i in range(n)]
 
-    def velocity_ahead(qdd):
-        return None if ahead is None else [qd[i] + ahead * qdd[i] for i in range(n)]
-
     if not st.tie:
         qdd = accelerate(la.spd_solve(A, rhs), eta)
-        v_ahead = velocity_ahead(qdd)
+        v_ahead = None if ahead is None else [qd[i] + ahead * qdd[i] for i in range(n)]
     elif n <= 3:  # the fusion ends at q'' = adj(A) rhs / det A (Cramer)
         num, det = la.adjugate_parts(A, rhs)
         qdd = accelerate([x / det for x in num], eta)
