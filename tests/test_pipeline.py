@@ -85,8 +85,23 @@ def test_pipelined_run_resumes_from_a_checkpoint_with_the_same_results():
     saved = []
     full = _run(gains, algos, pipeline=4, checkpoint=saved.append, **case)
     assert [int(s["next_k"]) for s in saved][:2] == [4, 8]  # one checkpoint per call of 4 trials
-    resumed = _run(gains, algos, pipeline=4, resume_from=saved[0], **case)
-    _assert_same(resumed, full)
+    # a run over before the resume: its last trial's positions come from a measuring rerun
+    assert saved[1]["active"].tolist() == [False, True]
+    for state in saved[:2]:
+        _assert_same(_run(gains, algos, pipeline=4, resume_from=state, **case), full)
+
+
+def test_the_pipeline_records_the_last_trials_so_no_rerun_is_compiled():
+    """Every run's last trial was in a pipelined call, which recorded its positions (equal
+    to the loop's rerun's: the tests above compare q): no measuring trial is compiled."""
+    from jilc.engine.loop import _iteration
+
+    kw = dict(dt=0.0125, max_iterations=5)  # a grid no other test compiles
+    before = _iteration._cache_size()
+    _run(jilc.stack_gains(SETS[:2]), ["bea", "co"], pipeline=4, **kw)
+    assert _iteration._cache_size() == before
+    _run(jilc.stack_gains(SETS[:2]), ["bea", "co"], pipeline=1, **kw)  # the loop and its rerun
+    assert _iteration._cache_size() == before + 2
 
 
 def test_progress_is_reported_after_every_trial_and_nothing_recompiles():

@@ -321,6 +321,7 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
             checkpoint(s.to_dict())
 
     P, k = pipeline, s.next_k
+    q_pipe, recorded = np.zeros((B, N + 1, n)), np.zeros((B,), bool)
     while k < K and s.active.any():
         if P == 1:
             u, stats, goal, q_k = _iteration(st, p, u, place.put(s.active, fill=False), k == K - 1,
@@ -329,8 +330,12 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
             s = s.record(k, stats, place.take(goal), st, T, traj_idx, runs_first(q_k) if every else None)
             report(k)
         else:  # trials k .. k+P-1 in one call (one device); those after a run's last are discarded
-            u, stats, goal = pipelined_iterations(st, P, p, u, place.put(s.active, fill=False), K - k)
-            stats, goal = jax.tree_util.tree_map(np.asarray, (stats, goal))
+            u, stats, goal, q_call, ended = pipelined_iterations(st, P, p, u, place.put(s.active, fill=False), K - k)
+            stats, goal, ended = jax.tree_util.tree_map(np.asarray, (stats, goal, ended))
+            if ended.any():  # the positions of the runs' last trials, recorded by the pipeline
+                q_pipe[ended] = runs_first(q_call)[ended]
+                recorded |= ended
+            del q_call
             for q in range(min(P, K - k)):
                 if not s.active.any():
                     break
@@ -340,7 +345,9 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
         k = s.next_k
 
     u_final, q_last = runs_first(u), s.q_last
-    if not every:
+    if recorded.all():  # every run's last trial was in a pipelined call, which recorded it
+        q_last = q_pipe
+    elif not every:
         # The trajectory of each run's last trial: rerun it once with its final u,
         # measuring only (u is donated to it; its host copy is above).
         everyone = place.put(np.ones((B,), bool), fill=False)

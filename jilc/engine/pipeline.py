@@ -15,6 +15,10 @@ max_iterations) at trial p has computed trials p + 1 .. P - 1 in vain; the loop
 discards them. The trial-stopping rule is unchanged: a cut trial freezes at j*,
 and its successors still receive u(t_j) for j >= j* (= the cut trial's own, (3.2)
 learns nothing there).
+
+Each step also emits the trials' recorded positions with their u_{k+1}(t_j) (one
+write), so a run whose last trial is in the call has that trial's positions: the
+loop then needs no measuring rerun (a second compiled program) for them.
 """
 
 from __future__ import annotations
@@ -43,8 +47,10 @@ def _tile(p: Params, P: int) -> Params:
 
 def _trials(st: Static, P: int, p: Params, u, active):
     """P consecutive trials k .. k+P-1 of every run, trial p one sample behind trial
-    p - 1. Returns (U, stats): U the P + 1 feed-forwards u_k .. u_{k+P} (each n x
-    (samples, B)) and stats the TrialStats of the P trials (leaves (P, ...))."""
+    p - 1. Returns (U, positions, stats): U the P + 1 feed-forwards u_k .. u_{k+P}
+    (each n x (samples, B)), ``positions(trial)`` the recorded positions (n x
+    (samples, B)) of trial ``trial`` (B,) of each run, and stats the TrialStats of
+    the P trials (leaves (P, ...))."""
     n, B = st.n, active.shape[0]
     C = min(PIPELINE_CHUNK, st.chunk)
     pv, V = _tile(p, P), P * B
@@ -58,12 +64,14 @@ def _trials(st: Static, P: int, p: Params, u, active):
         s, u_s = xs
         j = s - lag
         # trial 0 reads u_k; trial p what trial p - 1 emitted one step earlier
-        u_all = jnp.concatenate([u_s, flight[:, :V - B]], axis=1)  # (n, V), one kernel
+        u_all = jnp.concatenate([u_s, flight[:n, :V - B]], axis=1)  # (n, V), one kernel
         u_j = [u_all[i] for i in range(n)]
         c, (u_next, _) = sample(st, pv, m, Carry.unpack(packed, n), j, u_j, False,
                                 on_grid=(j >= 0) & (j <= st.N))
-        u_next = jnp.stack(u_next)  # (n, V): one write of the scan's output instead of n
-        return (c.pack(), u_next), u_next
+        # (2n, V): u_{k+1}(t_j) and the recorded position (the carry's, already
+        # materialised) in one write of the scan's output
+        row = jnp.stack([*u_next, *c.q_rec])
+        return (c.pack(), row), row
 
     def more(state):
         k, (packed, _), _ = state
@@ -74,14 +82,15 @@ def _trials(st: Static, P: int, p: Params, u, active):
         start = k * C
         xs = (start + jnp.arange(C, dtype=jnp.int32),
               jax.lax.dynamic_slice_in_dim(u_in, start, C))
-        carry, u_c = jax.lax.scan(body, carry, xs)
-        out = tuple(jax.lax.dynamic_update_slice_in_dim(x, u_c[:, i], start, 0) for i, x in enumerate(out))
+        carry, rows_c = jax.lax.scan(body, carry, xs)
+        out = tuple(jax.lax.dynamic_update_slice_in_dim(x, rows_c[:, i], start, 0) for i, x in enumerate(out))
         return k + 1, carry, out
 
-    flight = jnp.zeros((n, V), st.dtype)
+    flight = jnp.zeros((2 * n, V), st.dtype)  # the last row; trials read its u part
     state = (jnp.asarray(0, jnp.int32), (initial_carry(st, jnp.concatenate([active] * P)).pack(), flight),
-             tuple(jnp.zeros((steps, V), st.dtype) for _ in range(n)))
+             tuple(jnp.zeros((steps, V), st.dtype) for _ in range(2 * n)))
     k_end, (packed, _), out = jax.lax.while_loop(more, chunk, state)
+    c = Carry.unpack(packed, n)
 
     # Trial p's u_{k+p+1}(t_j) was emitted at step j + p. Samples a trial never
     # reached (the loop ended with no run alive) learned nothing: they keep its
@@ -89,11 +98,21 @@ def _trials(st: Static, P: int, p: Params, u, active):
     rows = jnp.arange(st.samples)[:, None]
     U = [tuple(u)]
     for q in range(P):
-        emitted = tuple(x[q: q + st.samples, q * B:(q + 1) * B] for x in out)
+        emitted = tuple(x[q: q + st.samples, q * B:(q + 1) * B] for x in out[:n])
         U.append(tuple(jnp.where(rows + q < k_end * C, e, prev) for e, prev in zip(emitted, U[-1])))
+
+    def positions(trial):
+        """The recorded positions of trial ``trial`` (B,) of each run: its sample j was
+        emitted at step j + trial; after the loop's end a trial's recorded position
+        stays frozen at its last one (as a single trial records it)."""
+        steps_of = rows + trial[None, :]  # (samples, B)
+        cols = trial * B + jnp.arange(B)
+        return tuple(jnp.where(steps_of < k_end * C, x[steps_of, cols[None, :]], final[cols][None, :])
+                     for x, final in zip(out[n:], c.q_rec))
+
     split = lambda x: jnp.moveaxis(x.reshape(x.shape[:-1] + (P, B)), -2, 0)
-    stats = jax.tree_util.tree_map(split, trial_stats(Carry.unpack(packed, n)))
-    return U, stats
+    stats = jax.tree_util.tree_map(split, trial_stats(c))
+    return U, positions, stats
 
 
 @functools.partial(jax.jit, static_argnames=("st", "P"), donate_argnames=("u",))
@@ -101,16 +120,18 @@ def pipelined_iterations(st: Static, P: int, p: Params, u, active, remaining):
     """Trials k .. k+P-1 and their updates for the whole batch (``remaining`` =
     max_iterations - k trials are allowed).
 
-    Returns (u, stats, goal): each run's feed-forward for its next trial (that of
-    its first trial that met the goal, diverged or was its last, as
-    :func:`jilc.engine.loop._iteration` keeps it; else u_{k+P}), and the P trials'
-    TrialStats and goal flags (leading axis P).
+    Returns (u, stats, goal, q, ended): each run's feed-forward for its next trial
+    (that of its first trial that met the goal, diverged or was its last, as
+    :func:`jilc.engine.loop._iteration` keeps it; else u_{k+P}), the P trials'
+    TrialStats and goal flags (leading axis P), and, for the runs whose last trial
+    is one of these (``ended`` (B,) True), that trial's recorded positions q (n x
+    (samples, B)): the loop needs no measuring rerun for them.
     """
-    U, stats = _trials(st, P, p, u, active)
+    U, positions, stats = _trials(st, P, p, u, active)
     goal = jax.vmap(lambda s: reached_goal(st, p, s, active))(stats)
     last = (jnp.arange(P) == remaining - 1)[:, None]
     terminal = jnp.concatenate([goal | stats.diverged | last, jnp.ones((1, active.shape[0]), bool)])
     keep = jnp.where(active, jnp.argmax(terminal, axis=0), 0)  # (B,) which of u_k .. u_{k+P}
     u_out = tuple(jnp.take_along_axis(jnp.stack([Ui[i] for Ui in U]), keep[None, None, :], axis=0)[0]
                   for i in range(st.n))
-    return u_out, stats, goal
+    return u_out, stats, goal, positions(jnp.minimum(keep, P - 1)), active & (keep < P)
