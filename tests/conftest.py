@@ -1,8 +1,31 @@
-"""Suite-wide JAX setup: float64 and two host devices, set here (import jilc sets nothing)."""
+"""Suite-wide JAX setup: float64 and two host devices, set here (import jilc sets nothing).
 
-import jax
+The session shares one persistent compilation cache: the xdist workers and the CLI
+subprocesses of the tests inherit its directory through the environment, so a program
+that several tests compile (the paper preset, say) is compiled once per session. The
+cache only stores executables; it changes no result.
+"""
 
-import jilc
+import os
+import shutil
+import tempfile
+
+_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+if _OWN_CACHE:  # the controller (or a run without xdist) makes it; workers inherit it
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jilc-test-xla-cache-")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+
+import jax  # noqa: E402
+
+import jilc  # noqa: E402
 
 jilc.use_host_devices(2)  # the sharding tests need two devices, whatever the core count
 jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE and not hasattr(config, "workerinput"):
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)

@@ -45,3 +45,15 @@ def test_use_host_devices_splits_the_cpu_and_refuses_after_the_backend_started()
                          check=True).stdout.splitlines()
     assert out[:2] == ["3", "3"]
     assert out[2].startswith("refused: host devices: JAX's CPU backend already started with 3 device(s)")
+
+
+def test_the_session_shares_one_compilation_cache_with_its_subprocesses():
+    """README, Development: conftest's persistent compilation cache is this process's
+    and, through the environment, the CLI subprocesses' (one directory per session)."""
+    import jax
+
+    path = os.environ["JAX_COMPILATION_CACHE_DIR"]
+    assert jax.config.jax_compilation_cache_dir == path and os.path.isdir(path)
+    out = subprocess.run([sys.executable, "-c", "import jax; print(jax.config.jax_compilation_cache_dir)"],
+                         capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == path
