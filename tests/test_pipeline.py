@@ -120,3 +120,19 @@ def test_progress_is_reported_after_every_trial_and_nothing_recompiles():
 def test_bad_pipeline_is_refused_naming_it(kw, message):
     with pytest.raises(ValueError, match="^" + message.replace("(", r"\(").replace(")", r"\)") + "$"):
         _run(SETS[0], "bea", max_iterations=2, **kw)
+
+
+def test_a_call_that_ends_early_keeps_u_where_no_trial_reached():
+    """Every trial cut near its start: the pipelined loop ends after a few chunks, and
+    beyond them each run keeps the u it had (u_k, learned everywhere by the first
+    trials); a u taken from the steps the loop never computed would be 0 there."""
+    gains, algos = jilc.stack_gains(SETS[:2]), ["bea", "bea"]
+    saved = []
+    _run(gains, algos, pipeline=1, max_iterations=6, eps=10.0, checkpoint=saved.append)
+    state = saved[1]  # after 2 trials
+    assert np.abs(state["u"][-10:]).min() > 0  # u_k is nonzero up to the last sample
+    kw = dict(eps=0.01, max_iterations=6, resume_from=state)
+    one = _run(gains, algos, pipeline=1, **kw)
+    assert (one.stop_time[:, 2:] < 1.0).all()  # every trial after the resume is cut in its first 1 s of 6.3
+    for P in (2, 4):
+        _assert_same(_run(gains, algos, pipeline=P, **kw), one)

@@ -47,10 +47,10 @@ def _tile(p: Params, P: int) -> Params:
 
 def _trials(st: Static, P: int, p: Params, u, active):
     """P consecutive trials k .. k+P-1 of every run, trial p one sample behind trial
-    p - 1. Returns (U, positions, stats): U the P + 1 feed-forwards u_k .. u_{k+P}
-    (each n x (samples, B)), ``positions(trial)`` the recorded positions (n x
-    (samples, B)) of trial ``trial`` (B,) of each run, and stats the TrialStats of
-    the P trials (leaves (P, ...))."""
+    p - 1. Returns (feed_forward, positions, stats): ``feed_forward(w)`` the feed-forward
+    u_{k+w} and ``positions(trial)`` the recorded positions of the trial ``trial``,
+    each n x (samples, B) with w, trial (B,) chosen per run, and stats the TrialStats
+    of the P trials (leaves (P, ...))."""
     n, B = st.n, active.shape[0]
     C = min(PIPELINE_CHUNK, st.chunk)
     pv, V = _tile(p, P), P * B
@@ -92,27 +92,31 @@ def _trials(st: Static, P: int, p: Params, u, active):
     k_end, (packed, _), out = jax.lax.while_loop(more, chunk, state)
     c = Carry.unpack(packed, n)
 
-    # Trial p's u_{k+p+1}(t_j) was emitted at step j + p. Samples a trial never
-    # reached (the loop ended with no run alive) learned nothing: they keep its
-    # predecessor's u, as a single trial keeps u_k there.
-    rows = jnp.arange(st.samples)[:, None]
-    U = [tuple(u)]
-    for q in range(P):
-        emitted = tuple(x[q: q + st.samples, q * B:(q + 1) * B] for x in out[:n])
-        U.append(tuple(jnp.where(rows + q < k_end * C, e, prev) for e, prev in zip(emitted, U[-1])))
+    rows, cols = jnp.arange(st.samples)[:, None], jnp.arange(B)
+    limit = k_end * C  # the steps the loop computed
+
+    def feed_forward(which):
+        """u_{k+w} (n x (samples, B)), w = ``which`` (B,) in 0 .. P per run: trial w - 1
+        emitted u_{k+w}(t_j) at step j + w - 1 (column (w - 1) B + b). Samples a trial
+        never reached (the loop ended with no run alive) learned nothing: they keep
+        its predecessor's u, as a single trial keeps u_k there; so the entry is that
+        of the latest trial r <= w that reached sample j (r = 0: u_k itself)."""
+        r = jnp.clip(jnp.minimum(which[None, :], limit - rows), 0, P)  # (samples, B)
+        at = (jnp.maximum(rows + r - 1, 0), jnp.maximum(r - 1, 0) * B + cols[None, :])
+        return tuple(jnp.where(r >= 1, x[at], uk) for x, uk in zip(out[:n], u))
 
     def positions(trial):
         """The recorded positions of trial ``trial`` (B,) of each run: its sample j was
         emitted at step j + trial; after the loop's end a trial's recorded position
         stays frozen at its last one (as a single trial records it)."""
         steps_of = rows + trial[None, :]  # (samples, B)
-        cols = trial * B + jnp.arange(B)
-        return tuple(jnp.where(steps_of < k_end * C, x[steps_of, cols[None, :]], final[cols][None, :])
+        at = trial * B + cols
+        return tuple(jnp.where(steps_of < limit, x[steps_of, at[None, :]], final[at][None, :])
                      for x, final in zip(out[n:], c.q_rec))
 
     split = lambda x: jnp.moveaxis(x.reshape(x.shape[:-1] + (P, B)), -2, 0)
     stats = jax.tree_util.tree_map(split, trial_stats(c))
-    return U, positions, stats
+    return feed_forward, positions, stats
 
 
 @functools.partial(jax.jit, static_argnames=("st", "P"), donate_argnames=("u",))
@@ -127,11 +131,9 @@ def pipelined_iterations(st: Static, P: int, p: Params, u, active, remaining):
     is one of these (``ended`` (B,) True), that trial's recorded positions q (n x
     (samples, B)): the loop needs no measuring rerun for them.
     """
-    U, positions, stats = _trials(st, P, p, u, active)
+    feed_forward, positions, stats = _trials(st, P, p, u, active)
     goal = jax.vmap(lambda s: reached_goal(st, p, s, active))(stats)
     last = (jnp.arange(P) == remaining - 1)[:, None]
     terminal = jnp.concatenate([goal | stats.diverged | last, jnp.ones((1, active.shape[0]), bool)])
     keep = jnp.where(active, jnp.argmax(terminal, axis=0), 0)  # (B,) which of u_k .. u_{k+P}
-    u_out = tuple(jnp.take_along_axis(jnp.stack([Ui[i] for Ui in U]), keep[None, None, :], axis=0)[0]
-                  for i in range(st.n))
-    return u_out, stats, goal, positions(jnp.minimum(keep, P - 1)), active & (keep < P)
+    return feed_forward(keep), stats, goal, positions(jnp.minimum(keep, P - 1)), active & (keep < P)
