@@ -321,7 +321,9 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
             checkpoint(s.to_dict())
 
     P, k = pipeline, s.next_k
-    q_pipe, recorded = np.zeros((B, N + 1, n)), np.zeros((B,), bool)
+    # the positions of the runs' last trials that a pipelined call recorded
+    q_pipe = np.zeros((B, N + 1, n)) if P > 1 else None
+    recorded = np.zeros((B,), bool)
     while k < K and s.active.any():
         if P == 1:
             u, stats, goal, q_k = _iteration(st, p, u, place.put(s.active, fill=False), k == K - 1,
@@ -332,7 +334,7 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
         else:  # trials k .. k+P-1 in one call (one device); those after a run's last are discarded
             u, stats, goal, q_call, ended = pipelined_iterations(st, P, p, u, place.put(s.active, fill=False), K - k)
             stats, goal, ended = jax.tree_util.tree_map(np.asarray, (stats, goal, ended))
-            if ended.any():  # the positions of the runs' last trials, recorded by the pipeline
+            if ended.any():
                 q_pipe[ended] = runs_first(q_call)[ended]
                 recorded |= ended
             del q_call
