@@ -62,13 +62,14 @@ def pipelined_kernels_per_sample(B: int, P: int) -> int:
     return _inner_kernels(text)
 
 
-def _iteration_text(B: int, devices=None) -> str:
-    """The optimized HLO of the batched iteration of B paper-arm runs."""
+def _iteration_text(B: int, devices=None, record: bool = False) -> str:
+    """The optimized HLO of the batched iteration of B paper-arm runs (``record``: the
+    trial records its positions)."""
     batch = _paper_batch(B)
     place = Placement(B, choose_devices(B, devices))
     u = tuple(place.zeros((batch.st.samples, B), "float64") for _ in range(3))
     active = place.put(np.ones((B,), bool), fill=False)
-    return _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False).compile().as_text()
+    return _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False, record=record).compile().as_text()
 
 
 def kernels_per_sample(B: int) -> int:
@@ -79,6 +80,11 @@ def kernels_per_sample(B: int) -> int:
 @pytest.mark.parametrize("B,expected", [(1, 18), (64, 17)])
 def test_kernels_per_sample_as_the_readme_states(B, expected):
     assert kernels_per_sample(B) == expected
+
+
+def test_a_recording_trial_costs_the_kernels_of_one_that_does_not_record():
+    """README, "Memory": the positions leave each sample in the row of u_{k+1}."""
+    assert _inner_kernels(_iteration_text(64, record=True)) == 17
 
 
 def test_pipelined_step_costs_the_kernels_of_one_sample_plus_its_u_handoff():

@@ -359,6 +359,39 @@ def test_resume_without_saved_trajectories():
         np.testing.assert_array_equal(getattr(resumed, field), getattr(full, field), err_msg=field)
 
 
+def test_every_trial_records_its_positions_as_the_rerun_measures_them(monkeypatch):
+    """One trial per call on a small grid: each trial records its runs' positions, so a
+    run compiles one program; above RECORD_GRID_BYTES the loop measures the last trials
+    by a rerun instead (two programs). Runs that end at different trials, and a resume
+    from a checkpoint where some are already over (their positions come from the rerun),
+    give the same results bit for bit either way."""
+    from jilc.engine import memory
+
+    gains = jilc.stack_gains([jilc.paper_gains(s) for s in ("set1", "set2", "set3") for _ in range(2)])
+    # 6 runs (one trial per call) on a grid no other test compiles; the CO runs meet
+    # their goal at different trials, the BEA runs stop at max_iterations
+    kw = dict(dt=0.0109, max_iterations=9, mu=np.array([0.005, 0.1, 0.005, 0.1, 0.005, 0.13]))
+
+    def run(**extra):
+        before = _iteration._cache_size()
+        res = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co"] * 3, **kw, **extra)
+        return res, _iteration._cache_size() - before
+
+    states = []
+    recorded, programs = run(checkpoint=lambda s: states.append({k: np.copy(v) for k, v in s.items()}))
+    assert programs == 1
+    assert len(set(recorded.iterations.tolist())) > 1  # the runs end at different trials
+    monkeypatch.setattr(memory, "RECORD_GRID_BYTES", 0)
+    rerun, programs = run()
+    assert programs == 2
+    partly = next(s for s in states if 0 < s["active"].sum() < len(s["active"]))
+    monkeypatch.undo()
+    resumed, _ = run(resume_from=partly)
+    for res in (rerun, resumed):
+        for field in ("iterations", "converged", "stop_time", "max_abs_error", "u", "q"):
+            np.testing.assert_array_equal(getattr(res, field), getattr(recorded, field), err_msg=field)
+
+
 def test_measuring_iteration_leaves_u_and_matches_the_learning_one():
     batch = prepare(ROBOT, ESTIMATE, SET1, ["bea", "co"], dt=DT)
     st, B = batch.st, 2

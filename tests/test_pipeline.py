@@ -100,8 +100,8 @@ def test_the_pipeline_records_the_last_trials_so_no_rerun_is_compiled():
     before = _iteration._cache_size()
     _run(jilc.stack_gains(SETS[:2]), ["bea", "co"], pipeline=4, **kw)
     assert _iteration._cache_size() == before
-    _run(jilc.stack_gains(SETS[:2]), ["bea", "co"], pipeline=1, **kw)  # the loop and its rerun
-    assert _iteration._cache_size() == before + 2
+    _run(jilc.stack_gains(SETS[:2]), ["bea", "co"], pipeline=1, **kw)  # the loop, recording every trial
+    assert _iteration._cache_size() == before + 1
 
 
 def test_progress_is_reported_after_every_trial_and_nothing_recompiles():

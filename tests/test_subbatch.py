@@ -89,6 +89,19 @@ def test_the_readme_memory_figures():
     assert plan_batch(512, N, 3, 100, have=Available(shared=20 * GiB)) == (171, 3)  # 15.4 GB of results, 30 MB per run
 
 
+def test_every_trial_records_its_positions_up_to_the_readme_batch_sizes():
+    """README, "Memory": one grid of positions of at most 128 MiB is recorded in every
+    trial: up to 8,890 runs at dt = 1e-2, 889 at 1e-3, 8 at 1e-5 (a device holds three
+    grids then, else two)."""
+    assert memory.RECORD_GRID_BYTES == 128 * 2 ** 20
+    for dt, most in ((1e-2, 8890), (1e-3, 889), (1e-5, 8)):
+        N = round(2 * math.pi / dt)
+        assert memory.records_every_trial(most, N, 3) and not memory.records_every_trial(most + 1, N, 3)
+        assert device_bytes(most, N, 3) == 3 * 8 * (N + 1) * most * 3
+        assert device_bytes(most + 1, N, 3) == 2 * 8 * (N + 1) * (most + 1) * 3
+    assert memory.records_every_trial(10 ** 6, 628, 3, M=10)  # saved trajectories: always
+
+
 def test_budget_from_the_environment_and_byte_counts(monkeypatch):
     assert memory.parse_bytes("4G") == 4 * GiB and memory.parse_bytes(1000) == 1000
     assert memory.parse_bytes("1.5GiB") == int(1.5 * GiB)

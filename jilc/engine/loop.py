@@ -23,6 +23,7 @@ from ..model.reference import disturbance as paper_disturbance
 from ..model.robot import Robot
 from .batch import SMALL_BATCH, Params, Static, check_positive_int, pad_samples, prepare
 from .gains import Gains
+from .memory import records_every_trial
 from .parallel import Placement, choose_devices
 from .pipeline import pipelined_iterations
 from .result import IlcResult
@@ -35,14 +36,16 @@ __all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "PIPELINE_
 PIPELINE_RUNS = 8
 
 
-@functools.partial(jax.jit, static_argnames=("st", "record", "learn"), donate_argnames=("u",))
-def _iteration(st: Static, p: Params, u, active, last, record=False, learn=True):
+@functools.partial(jax.jit, static_argnames=("st", "record", "learn"), donate_argnames=("u", "q_base"))
+def _iteration(st: Static, p: Params, u, active, last, record=False, learn=True, q_base=None):
     """Trial k and update for the whole batch; runs that finish keep their u_k.
 
-    ``learn=False`` only measures the trial (the returned u is u_k).
+    ``learn=False`` only measures the trial (the returned u is u_k). With ``record``
+    the active runs' positions are written into ``q_base`` (donated; default zeros),
+    whose inactive columns come back as they were.
     Returns (u_{k+1}, TrialStats, goal (B,), recorded positions or None).
     """
-    u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn)
+    u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn, q_base)
     goal = reached_goal(st, p, stats, active)
     keep = goal | stats.diverged | ~active | last  # the feed-forward of the last trial
     u_out = tuple(jnp.where(keep, u[i], u_next[i]) for i in range(st.n))
@@ -275,19 +278,23 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
         raise ValueError(f"pipeline: {P} trials per call need one device and save_trajectories=0")
     plan = plan_run(B, st.N, st.n, K, M, devices=n_devices, checkpoint=checkpoint is not None,
                     resume_from=resume_from, memory_budget=memory_budget)
+    record = records_every_trial(B, st.N, st.n, M)  # the whole batch's choice, as plan_run counts it
     if plan.count > 1 or (resume_from is not None and "subbatch_size" in resume_from):
         return run_subbatches(batch, plan, K=K, traj_idx=traj_idx, T=batch_args["T"], progress=progress,
-                              checkpoint=checkpoint, resume_from=resume_from, devices=n_devices, start=start)
+                              checkpoint=checkpoint, resume_from=resume_from, devices=n_devices, start=start,
+                              record=record)
     s = LoopState.initial(B, st.N, st.n, K, M) if resume_from is None else LoopState.from_dict(
         resume_from, B, st.N, st.n, K, M)
     s, u_final, q_last = _loop(batch, s, K=K, traj_idx=traj_idx, T=batch_args["T"], progress=progress,
-                               checkpoint=checkpoint, devices=n_devices, pipeline=P)
+                               checkpoint=checkpoint, devices=n_devices, pipeline=P, record=record)
     return _result(batch, s, u_final, q_last, traj_idx, start)
 
 
-def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices, pipeline: int = 1) -> tuple:
+def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices, pipeline: int = 1,
+          record: bool = False) -> tuple:
     """The iteration loop of one batch (the one call, or one sub-batch) from the state ``s``;
-    ``pipeline`` trials per compiled call.
+    ``pipeline`` trials per compiled call; with ``record`` (one trial per call) every
+    trial records its positions on device instead of one measuring rerun at the end.
 
     Returns the final state, and the feed-forward u and positions q (B, N+1, n) of
     each run's last trial.
@@ -321,13 +328,20 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
             checkpoint(s.to_dict())
 
     P, k = pipeline, s.next_k
-    # the positions of the runs' last trials that a pipelined call recorded
+    # The positions of each run's last trial, as the calls record them: a pipelined
+    # call's on the host; with one trial per call and a small grid, every trial's on
+    # device (each run's column holds its latest trial's).
     q_pipe = np.zeros((B, N + 1, n)) if P > 1 else None
-    recorded = np.zeros((B,), bool)
+    keep = P == 1 and not every and record
+    q_dev = tuple(place.zeros((st.samples, B), st.dtype) for _ in range(n)) if keep else None
+    recorded = np.zeros((B,), bool)  # the run's last trial so far was recorded
     while k < K and s.active.any():
         if P == 1:
-            u, stats, goal, q_k = _iteration(st, p, u, place.put(s.active, fill=False), k == K - 1,
-                                             record=bool(every))
+            ran = s.active
+            u, stats, goal, q_k = _iteration(st, p, u, place.put(ran, fill=False), k == K - 1,
+                                             record=bool(every) or keep, q_base=q_dev)
+            if keep:
+                q_dev, recorded = q_k, recorded | ran
             stats = jax.tree_util.tree_map(place.take, stats)
             s = s.record(k, stats, place.take(goal), st, T, traj_idx, runs_first(q_k) if every else None)
             report(k)
@@ -347,9 +361,12 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
         k = s.next_k
 
     u_final, q_last = runs_first(u), s.q_last
-    if recorded.all():  # every run's last trial was in a pipelined call, which recorded it
-        q_last = q_pipe
+    # every run's last trial was recorded by the call that ran it (a sub-batch's
+    # padding runs never run one: their positions are not used)
+    if not every and np.all(recorded | (s.iterations < 0)):
+        q_last = q_pipe if P > 1 else runs_first(q_dev)
     elif not every:
+        del q_dev
         # The trajectory of each run's last trial: rerun it once with its final u,
         # measuring only (u is donated to it; its host copy is above).
         everyone = place.put(np.ones((B,), bool), fill=False)

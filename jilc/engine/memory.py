@@ -3,7 +3,7 @@
 A run of B runs keeps two kinds of memory. On the host, for the whole batch: the
 results' u and q (B, N+1, n), the per-iteration histories, saved trajectories, and
 with checkpoints a copy of u. On the devices, for the runs being computed: u_k and
-u_{k+1} on the sample grid (and the recorded positions when trajectories are saved).
+u_{k+1} on the sample grid (and the recorded positions when every trial records them).
 A batch whose device part does not fit runs as a sequence of sub-batches
 (:mod:`jilc.engine.subbatch`); only a batch whose host part (or one sub-batch of one
 run per device) does not fit is refused.
@@ -22,7 +22,7 @@ import math
 import os
 from typing import NamedTuple
 
-__all__ = ["BUDGET_ENV", "memory_estimate", "host_bytes", "device_bytes", "available_memory", "Available",
+__all__ = ["BUDGET_ENV", "RECORD_GRID_BYTES", "records_every_trial", "memory_estimate", "host_bytes", "device_bytes", "available_memory", "Available",
            "available", "parse_bytes", "Plan", "plan_batch", "check_memory"]
 
 BUDGET_ENV = "JILC_MEMORY_BUDGET"
@@ -53,10 +53,24 @@ def host_bytes(B: int, N: int, n: int, K: int, M: int = 0, checkpoint: bool = Fa
     return (2 + bool(checkpoint)) * _grid(B, N, n) + _VALUE * B * K * (2 * n + 4) + (_VALUE * B * K * M * n if M else 0)
 
 
-def device_bytes(B: int, N: int, n: int, M: int = 0) -> int:
+# With one trial per call, every trial records its positions on device (one more
+# grid) when that grid is at most this many bytes; a larger batch gets its last
+# trial's positions from one measuring rerun at the end (a second compiled program).
+RECORD_GRID_BYTES = 128 * 2 ** 20
+
+
+def records_every_trial(B: int, N: int, n: int, M: int = 0) -> bool:
+    """Every trial of B runs records its positions on device: trajectories are saved
+    (``M``), or one grid is at most :data:`RECORD_GRID_BYTES`."""
+    return bool(M) or _grid(B, N, n) <= RECORD_GRID_BYTES
+
+
+def device_bytes(B: int, N: int, n: int, M: int = 0, record: bool | None = None) -> int:
     """Bytes the devices hold while B runs are computed: u_k and u_{k+1} (two grids),
-    and the recorded positions of every trial when trajectories are saved (``M``)."""
-    return (2 + bool(M)) * _grid(B, N, n)
+    and the recorded positions when every trial records them (``record``; default
+    :func:`records_every_trial` of these B runs)."""
+    record = records_every_trial(B, N, n, M) if record is None else record
+    return (2 + bool(record)) * _grid(B, N, n)
 
 
 def available_memory() -> int | None:
@@ -143,7 +157,9 @@ def plan_batch(B: int, N: int, n: int, K: int, M: int = 0, *, devices: int = 1, 
     """
     have = available() if have is None else have
     host = host_bytes(B, N, n, K, M, checkpoint)
-    per_run = device_bytes(1, N, n, M)  # linear in the runs; per device ceil(b / devices) of them
+    # linear in the runs (whether every trial records is the whole batch's choice, which
+    # its sub-batches keep); per device ceil(b / devices) of them
+    per_run = device_bytes(1, N, n, M, record=records_every_trial(B, N, n, M))
 
     def room(b: int) -> bool:
         if have.shared is not None:

@@ -66,8 +66,7 @@ def _trials(st: Static, P: int, p: Params, u, active):
         # trial 0 reads u_k; trial p what trial p - 1 emitted one step earlier
         u_all = jnp.concatenate([u_s, flight[:n, :V - B]], axis=1)  # (n, V), one kernel
         u_j = [u_all[i] for i in range(n)]
-        c, (u_next, _) = sample(st, pv, m, Carry.unpack(packed, n), j, u_j, False,
-                                on_grid=(j >= 0) & (j <= st.N))
+        c, u_next = sample(st, pv, m, Carry.unpack(packed, n), j, u_j, on_grid=(j >= 0) & (j <= st.N))
         # (2n, V): u_{k+1}(t_j) and the recorded position (the carry's, already
         # materialised) in one write of the scan's output
         row = jnp.stack([*u_next, *c.q_rec])

@@ -86,8 +86,9 @@ def _put_rows(whole, part, rows, real: int) -> None:
 
 
 def run_subbatches(batch, plan: Plan, *, K: int, traj_idx, T: float, progress, checkpoint, resume_from,
-                   devices: int, start: float):
-    """Run a prepared batch as ``plan.count`` sub-batches of ``plan.size`` runs; one IlcResult."""
+                   devices: int, start: float, record: bool = False):
+    """Run a prepared batch as ``plan.count`` sub-batches of ``plan.size`` runs; one IlcResult.
+    ``record``: every trial records its positions (the whole batch's choice)."""
     from .loop import LoopState, _loop, _result
 
     st = batch.st
@@ -133,7 +134,8 @@ def run_subbatches(batch, plan: Plan, *, K: int, traj_idx, T: float, progress, c
 
         part, u_final, q_last = _loop(_sub_batch(batch, idx), part, K=K, traj_idx=traj_idx, T=T,
                                       progress=None if progress is None else sub_progress,
-                                      checkpoint=None if checkpoint is None else sub_checkpoint, devices=devices)
+                                      checkpoint=None if checkpoint is None else sub_checkpoint, devices=devices,
+                                      record=record)
         _put_rows(whole, part._replace(u=None), rows, real)
         if whole.u is not None:
             whole.u[:, rows] = u_final[:real].transpose(1, 0, 2)

@@ -417,8 +417,8 @@ def initial_carry(st: Static, active) -> Carry:
     )
 
 
-def sample(st: Static, p: Params, m: Models, c: Carry, j, u_j, record: bool, on_grid=None):
-    """Sample j of every run: steps 1-5 of the module doc; returns (carry, outputs).
+def sample(st: Static, p: Params, m: Models, c: Carry, j, u_j, on_grid=None):
+    """Sample j of every run: steps 1-5 of the module doc; returns (carry, u_{k+1}(t_j)).
 
     ``j`` is the sample index, a scalar or one per run (a pipeline's trials are at
     different samples, see ``engine/pipeline.py``); ``on_grid`` (B,) marks the runs
@@ -459,7 +459,7 @@ def sample(st: Static, p: Params, m: Models, c: Carry, j, u_j, record: bool, on_
         max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status,
         j_star=j_star, stop_joint=stop_joint, cylinder=cylinder, box=box,
     )
-    out = (u_next, q_rec if record else None)
+    out = u_next
     if st.tie:  # what the sample emits, in three more fusions of at most 7 outputs
         # (one fusion of all 25, of two dtypes, was compiled to scalar code: 45 % of a
         # sample at batch 1024, measured with jax.profiler; these are vectorised)
@@ -490,7 +490,7 @@ def make_trial(st: Static):
     """The pure trial function for the static configuration ``st`` (see the module doc)."""
     n = st.n
 
-    def trial(p: Params, u, active, record: bool, learn: bool = True):
+    def trial(p: Params, u, active, record: bool, learn: bool = True, q_base=None):
         """One trial k for every run; returns (u_{k+1}, TrialStats, q trajectory or None).
 
         With ``learn`` False the trial only measures (u_{k+1} is u_k, and no second
@@ -499,15 +499,20 @@ def make_trial(st: Static):
         Args:
           u: tuple of n arrays (samples, B), the feed-forward u_k on the grid.
           active: (B,) bool; inactive runs are FINISHED from sample 0.
+          q_base: with ``record``, n arrays (samples, B) that the recorded positions
+            are written into for the active runs; the inactive runs' columns are
+            returned as they came (default zeros).
         """
         C = st.chunk
         m = models(st, p)
 
         def body(packed, xs):
             j, u_j = xs
-            c, (u_next, q_rec) = sample(st, p, m, Carry.unpack(packed, n), j, list(u_j), record)
-            # one (n, B) row per sample: one write of the scan's output instead of n
-            return c.pack(), (jnp.stack(u_next), None if q_rec is None else jnp.stack(q_rec))
+            c, u_next = sample(st, p, m, Carry.unpack(packed, n), j, list(u_j))
+            # one (n, B) row per sample: one write of the scan's output instead of n; a
+            # recording trial's (2n, B) row adds the carry's (already materialised)
+            # recorded positions
+            return c.pack(), jnp.stack([*u_next, *c.q_rec] if record else u_next)
 
         def more(state):
             k, packed, _, _ = state
@@ -518,24 +523,26 @@ def make_trial(st: Static):
             start = k * C
             js = start + jnp.arange(C, dtype=jnp.int32)
             u_c = tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u)
-            packed, (u_c, q_c) = jax.lax.scan(body, packed, (js, u_c))
-            u_c = tuple(u_c[:, i] for i in range(n))
-            q_c = None if q_c is None else tuple(q_c[:, i] for i in range(n))
+            packed, rows_c = jax.lax.scan(body, packed, (js, u_c))
+            u_c = tuple(rows_c[:, i] for i in range(n))
+            q_c = tuple(rows_c[:, n + i] for i in range(n)) if record else None
             if learn:
                 u_next = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(u_next, u_c))
             if record:
-                traj = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(traj, q_c))
+                traj = tuple(jax.lax.dynamic_update_slice_in_dim(
+                    x, jnp.where(active, y, jax.lax.dynamic_slice_in_dim(x, start, C)), start, 0)
+                    for x, y in zip(traj, q_c))
             return k + 1, packed, u_next, traj
 
         # Samples never reached keep u_k (no learning at or after j*).
         state = (jnp.asarray(0, jnp.int32), initial_carry(st, active).pack(),
                  tuple(jnp.copy(x) for x in u) if learn else None,
-                 tuple(jnp.zeros_like(x) for x in u) if record else None)
+                 (tuple(jnp.zeros_like(x) for x in u) if q_base is None else tuple(q_base)) if record else None)
         k_end, packed, u_next, q_traj = jax.lax.while_loop(more, chunk, state)
         c = Carry.unpack(packed, n)
         if record:  # after the last chunk run, the recorded position stays frozen
-            rows = jnp.arange(st.samples)[:, None]
-            q_traj = tuple(jnp.where(rows >= k_end * C, c.q_rec[i], q_traj[i]) for i in range(n))
+            after = (jnp.arange(st.samples)[:, None] >= k_end * C) & active
+            q_traj = tuple(jnp.where(after, c.q_rec[i], q_traj[i]) for i in range(n))
         return (u_next if learn else u), trial_stats(c), q_traj
 
     return trial
