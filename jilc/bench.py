@@ -92,7 +92,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
 
     import jilc
     from jilc.engine.batch import prepare
-    from jilc.engine.loop import _iteration, pipeline_width
+    from jilc.engine.loop import _iteration, pipeline_width, row_bytes
     from jilc.engine.parallel import Placement, choose_devices
     from jilc.engine.pipeline import pipelined_iterations
 
@@ -111,7 +111,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     place = Placement(B, choose_devices(B, devices))
     p = place.put_tree(batch.p)
     active = place.put(np.ones((B,), bool), fill=False)
-    P = pipeline_width(B, place.devices, 0) if pipeline is None else pipeline
+    P = pipeline_width(B, place.devices, 0, row_bytes=row_bytes(st)) if pipeline is None else pipeline
     calls = max(1, math.ceil(iterations / P))
 
     def fresh_u():
@@ -330,7 +330,8 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, nargs="*", default=[1, 64, 1024, 4096])
     parser.add_argument("--dt", type=float, default=1e-3)
     parser.add_argument("--substeps", type=int, default=1)
-    from jilc.engine.batch import DTYPES
+    from jilc.engine.batch import DTYPES, SMALL_BATCH
+    from jilc.engine.loop import PIPELINE_RUNS
 
     parser.add_argument("--dtype", nargs="*", default=["float64"], choices=DTYPES,
                         help="precisions of the JAX throughput rows (the NumPy reference is float64)")
@@ -357,8 +358,8 @@ def main(argv=None) -> int:
                         help="the NumPy peer is timed on min(this, max(100, "
                              f"{NUMPY_PEER_STEPS} / B)) samples, extrapolated per trial-step")
     parser.add_argument("--pipeline", type=int, default=None,
-                        help="trials per compiled call (default: run_ilc's choice, 8 // B for batches "
-                             "of <= 4 runs on one device; 1: one trial per call)")
+                        help=f"trials per compiled call (default: run_ilc's choice, {PIPELINE_RUNS} // B for "
+                             f"batches of <= {SMALL_BATCH} runs on one device; 1: one trial per call)")
     parser.add_argument("--ur5-batch", type=int, nargs="*", default=[6],
                         help="batches of the +experiment=ur5_sines arm (n = 6; needs .[robots])")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
@@ -393,7 +394,8 @@ def main(argv=None) -> int:
               f"trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, compile {row['compile_s']:.1f} s",
               file=sys.stderr)
     for B in args.variant_batch:
-        row = bench_jax(B, args.dt, args.substeps, args.repeat, None, "float64", args.iterations, variants=True)
+        row = bench_jax(B, args.dt, args.substeps, args.repeat, None, "float64", args.iterations, variants=True,
+                        pipeline=args.pipeline)
         results.append(row)
         fixed = next((r for r in results if r["impl"] == "jax" and r["batch"] == B and r["dtype"] == "float64"
                       and r["devices"] == row["devices"]), None)

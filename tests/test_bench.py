@@ -13,7 +13,7 @@ def test_bench_json_schema():
     proc = subprocess.run(
         [sys.executable, "-m", "jilc.bench", "--batch", "2", "--dt", "0.01", "--single-dt", "0",
          "--paper-dt", "0", "--numpy-batch", "2", "--variant-batch", "2", "--repeat", "1", "--iterations", "2",
-         "--numpy-peer-samples", "100", "--ur5-batch", "--json"],
+         "--numpy-peer-samples", "100", "--ur5-batch", "--pipeline", "4", "--json"],
         capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -26,7 +26,8 @@ def test_bench_json_schema():
         assert set(r) >= {"impl", "batch", "dt", "substeps", "dtype", "devices", "trial_steps_per_s",
                           "s_per_iteration", "compile_s"}
         assert r["trial_steps_per_s"] > 0 and r["batch"] == 2
-        if r["impl"] == "jax":  # a batch of 2: run_ilc's 4 pipelined trials per call, one call
+        if r["impl"] == "jax":  # --pipeline 4: 4 pipelined trials per call, one call (at dt = 0.01,
+            # the 16 of run_ilc's default for 2 runs would learn until the trials are cut)
             assert r["pipeline"] == 4 and r["iterations"] == 4
     rows = {r["impl"]: r for r in out["results"]}
     N = round(2 * math.pi / 0.01)

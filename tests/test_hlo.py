@@ -88,10 +88,11 @@ def test_a_recording_trial_costs_the_kernels_of_one_that_does_not_record():
 
 
 def test_pipelined_step_costs_the_kernels_of_one_sample_plus_its_u_handoff():
-    """8 trials of one run per call: one step is one sample of 8 runs, with 19 kernels
+    """8 and 32 trials of one run per call: one step is one sample of 8 (32) runs, with 19 kernels
     (the single trial's 18, less its slice of the sample index, plus the concatenate
     that hands trial p - 1's u over to trial p and the (2n, P B) row of u and positions it carries)."""
     assert pipelined_kernels_per_sample(1, 8) == 19
+    assert pipelined_kernels_per_sample(1, 32) == 19
 
 
 def inner_op_counts(B: int) -> dict:

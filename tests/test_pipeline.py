@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import jilc
-from jilc.engine.loop import compile_count, pipeline_width
+from jilc.engine.batch import prepare
+from jilc.engine.loop import compile_count, pipeline_width, row_bytes
 
 DT = 1e-2
 ROBOT, ESTIMATE = jilc.paper_robot(), jilc.paper_estimate()
@@ -66,17 +67,44 @@ def test_a_trial_shorter_than_the_pipeline_is_run_to_its_end():
 def test_pipelined_single_run_equals_the_loop_to_rounding():
     for algo, g in (("ilc", SETS[2]), ("co", SETS[0])):
         one = _run(g, algo, pipeline=1, **CASE)
-        _assert_same(_run(g, algo, **CASE), one, rtol=1e-12)  # the default: 8 trials per call
+        _assert_same(_run(g, algo, **CASE), one, rtol=1e-12)  # the default: 32 trials per call
 
 
 def test_pipeline_is_the_default_for_small_batches_only():
-    assert pipeline_width(1, 1, 0) == 8
-    assert pipeline_width(2, 1, 0) == 4
-    assert pipeline_width(3, 1, 0) == 2
+    assert pipeline_width(1, 1, 0) == 32
+    assert pipeline_width(2, 1, 0) == 16
+    assert pipeline_width(3, 1, 0) == 10
+    assert pipeline_width(4, 1, 0) == 8
+    # max_iterations: at most the power of two at or above it
+    widths = [pipeline_width(1, 1, 0, max_iterations=K) for K in (1, 2, 5, 8, 9, 16, 17, 100)]
+    assert widths == [1, 2, 8, 8, 16, 16, 32, 32]
+    assert pipeline_width(2, 1, 0, max_iterations=100) == 16
     assert pipeline_width(1, 1, 5) == 1  # trajectories are saved per trial
     assert pipeline_width(8, 1, 0) == 1
     assert pipeline_width(2, 2, 0) == 1
     assert pipeline_width(1, 1, 0, checkpoint=True) == 1  # a checkpoint callback sees every trial
+
+
+def test_the_pipelines_chunks_keep_its_slices_of_u_at_512_bytes():
+    """README: 8 steps per chunk for 8 float64 runs, 2 for 32 (4 in float32)."""
+    from jilc.engine.pipeline import SLICE_BYTES, pipeline_chunk
+
+    st = prepare(ROBOT, ESTIMATE, SETS[0], ["bea"], dt=DT).st
+    st32 = prepare(ROBOT, ESTIMATE, SETS[0], ["bea"], dt=DT, dtype="float32").st
+    assert SLICE_BYTES == 512
+    assert (pipeline_chunk(st, 8), pipeline_chunk(st, 32), pipeline_chunk(st32, 32)) == (8, 2, 4)
+    assert pipeline_chunk(st, 1) == st.chunk == 16  # never more than the trial's own chunk
+
+
+def test_the_pipelines_rows_stay_within_their_bytes():
+    """README: a pipelined call's rows of u and positions take at most 1 GiB: 32 trials
+    of one run (8 of 4 runs) up to dt = 1e-5, fewer below (3 trials of one run at 1e-6)."""
+    def width(B, dt):
+        st = prepare(ROBOT, ESTIMATE, jilc.stack_gains([SETS[0]] * B), ["bea"] * B, dt=dt).st
+        return pipeline_width(B, 1, 0, row_bytes=row_bytes(st))
+
+    assert (width(1, 1e-5), width(4, 1e-5), width(1, 1e-6)) == (32, 8, 3)
+    assert width(1, 1e-5) * row_bytes(prepare(ROBOT, ESTIMATE, SETS[0], ["bea"], dt=1e-5).st) <= 2 ** 30
 
 
 def test_pipelined_run_resumes_from_a_checkpoint_with_the_same_results():

@@ -30,10 +30,12 @@ from .result import IlcResult
 from .subbatch import plan_run, run_subbatches
 from .trial import make_trial, reached_goal
 
-__all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "PIPELINE_RUNS"]
+__all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "PIPELINE_RUNS", "PIPELINE_BYTES"]
 
-# Runs a pipelined call holds at most by default (trials x batch, see pipeline_width).
-PIPELINE_RUNS = 8
+# Runs a pipelined call holds at most by default (trials x batch, see pipeline_width),
+# and the bytes of the rows it writes (u_{k+1} and positions: 2n values per run, trial
+# and sample): 32 trials of one run up to dt = 1e-5 (0.9 GiB there).
+PIPELINE_RUNS, PIPELINE_BYTES = 32, 2 ** 30
 
 
 @functools.partial(jax.jit, static_argnames=("st", "record", "learn"), donate_argnames=("u", "q_base"))
@@ -249,15 +251,29 @@ def run_ilc(
                     pipeline=pipeline)
 
 
-def pipeline_width(B: int, devices: int, save_trajectories: int, checkpoint: bool = False) -> int:
+def pipeline_width(B: int, devices: int, save_trajectories: int, checkpoint: bool = False,
+                   row_bytes: int = 0, max_iterations: int | None = None) -> int:
     """Trials per compiled call by default: PIPELINE_RUNS // B for a batch of at most
     SMALL_BATCH runs on one device, with no saved trajectories and no checkpoint
     callback (which then sees every trial); otherwise 1 (larger batches fill the
-    kernels by themselves). It does not depend on max_iterations, so that changing
-    it does not recompile (a run that stops early discards the rest of its last call)."""
+    kernels by themselves). At most PIPELINE_BYTES // (B row_bytes), ``row_bytes``
+    being the bytes of one run's 2n rows on the sample grid, and at most the power of
+    two at or above ``max_iterations``: so max_iterations changes the compiled
+    program only across powers of two (a run that stops early discards the rest of
+    its last call)."""
     if B > SMALL_BATCH or devices > 1 or save_trajectories or checkpoint:
         return 1
-    return max(1, PIPELINE_RUNS // B)
+    P = PIPELINE_RUNS // B
+    if row_bytes:
+        P = min(P, PIPELINE_BYTES // (B * row_bytes))
+    if max_iterations is not None:
+        P = min(P, 1 << max(0, max_iterations - 1).bit_length())
+    return max(1, P)
+
+
+def row_bytes(st: Static) -> int:
+    """Bytes of one run's u and positions (2n rows) on the sample grid, at st's dtype."""
+    return 2 * st.n * st.samples * np.dtype(st.dtype).itemsize
 
 
 def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories, progress,
@@ -272,7 +288,7 @@ def _run(robot, estimate, gains, algorithm, *, max_iterations, save_trajectories
     traj_idx = np.arange(0, st.N + 1, every) if every else None
     M = 0 if traj_idx is None else len(traj_idx)
     n_devices = choose_devices(B, devices)
-    P = (pipeline_width(B, n_devices, every, checkpoint is not None) if pipeline is None
+    P = (pipeline_width(B, n_devices, every, checkpoint is not None, row_bytes(st), K) if pipeline is None
          else check_positive_int(pipeline, "pipeline"))
     if P > 1 and (every or n_devices > 1):
         raise ValueError(f"pipeline: {P} trials per call need one device and save_trajectories=0")

@@ -31,12 +31,17 @@ import jax.numpy as jnp
 from .batch import Params, Static
 from .trial import Carry, initial_carry, models, reached_goal, sample, trial_stats
 
-__all__ = ["pipelined_iterations", "PIPELINE_CHUNK"]
+__all__ = ["pipelined_iterations", "SLICE_BYTES", "pipeline_chunk"]
 
-# Steps per chunk of the pipeline's scan: every buffer of the loop body stays small
-# enough (<= 512 bytes: (chunk, P B) float64 slices of u) for XLA's CPU runtime to
-# run the body's kernels in sequence in the calling thread (engine/batch.py).
-PIPELINE_CHUNK = 8
+# The pipeline's scan takes (chunk, P B) slices of u of at most this many bytes, so
+# that XLA's CPU runtime runs the body's kernels in sequence in the calling thread
+# (engine/batch.py): 8 steps per chunk for 8 float64 runs, 2 for 32.
+SLICE_BYTES = 512
+
+
+def pipeline_chunk(st: Static, V: int) -> int:
+    """Steps per chunk of the scan of V = P x B pipelined runs."""
+    return max(1, min(st.chunk, SLICE_BYTES // (V * jnp.dtype(st.dtype).itemsize)))
 
 
 def _tile(p: Params, P: int) -> Params:
@@ -52,8 +57,8 @@ def _trials(st: Static, P: int, p: Params, u, active):
     each n x (samples, B) with w, trial (B,) chosen per run, and stats the TrialStats
     of the P trials (leaves (P, ...))."""
     n, B = st.n, active.shape[0]
-    C = min(PIPELINE_CHUNK, st.chunk)
     pv, V = _tile(p, P), P * B
+    C = pipeline_chunk(st, V)
     m = models(st, pv)
     lag = jnp.repeat(jnp.arange(P, dtype=jnp.int32), B)  # (V,) each column's trial p
     steps = -(-(st.samples + P - 1) // C) * C  # whole chunks in which trial P - 1 reaches the last sample
