@@ -84,8 +84,9 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
 
     Each repeat runs ``iterations`` consecutive iterations from u_0 = 0, feeding
     u_{k+1} back as the next u_k; the row reports the best repeat's mean seconds per
-    iteration. A small batch runs as run_ilc runs it: ``pipeline`` trials per call
-    (default :func:`jilc.engine.loop.pipeline_width`), each call counting as that
+    iteration. A small batch runs as run_ilc runs it: ``pipeline`` trials per call on
+    one device (default :func:`jilc.engine.loop.pipeline_width`; a row on several
+    devices runs one trial per call), each call counting as that
     many iterations (a repeat then runs at least one call).
     """
     import jax
@@ -111,7 +112,9 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
     place = Placement(B, choose_devices(B, devices))
     p = place.put_tree(batch.p)
     active = place.put(np.ones((B,), bool), fill=False)
-    P = pipeline_width(B, place.devices, 0, row_bytes=row_bytes(st)) if pipeline is None else pipeline
+    # run_ilc pipelines only on one device; a sharded row runs one trial per call
+    P = pipeline if pipeline is not None and place.devices == 1 else pipeline_width(
+        B, place.devices, 0, row_bytes=row_bytes(st))
     calls = max(1, math.ceil(iterations / P))
 
     def fresh_u():
@@ -358,8 +361,9 @@ def main(argv=None) -> int:
                         help="the NumPy peer is timed on min(this, max(100, "
                              f"{NUMPY_PEER_STEPS} / B)) samples, extrapolated per trial-step")
     parser.add_argument("--pipeline", type=int, default=None,
-                        help=f"trials per compiled call (default: run_ilc's choice, {PIPELINE_RUNS} // B for "
-                             f"batches of <= {SMALL_BATCH} runs on one device; 1: one trial per call)")
+                        help=f"trials per compiled call of the rows on one device (default: run_ilc's choice, "
+                             f"{PIPELINE_RUNS} // B for batches of <= {SMALL_BATCH} runs; 1: one trial per call); "
+                             "rows on several devices run one trial per call")
     parser.add_argument("--ur5-batch", type=int, nargs="*", default=[6],
                         help="batches of the +experiment=ur5_sines arm (n = 6; needs .[robots])")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")

@@ -74,3 +74,12 @@ def test_ur5_row_runs_the_preset_arm():
     assert algos == ["bea", "co", "ilc", "bea", "co", "ilc", "bea", "co"]
     assert gains.Kp.shape == (8, 6, 6)
     assert set(kwargs) >= {"reference", "disturbance"}
+
+
+def test_a_row_on_two_devices_runs_one_trial_per_call_whatever_pipeline_asks():
+    """--pipeline applies to the rows on one device, as run_ilc pipelines only there."""
+    from jilc.bench import bench_jax
+
+    row = bench_jax(16, 0.01, repeat=1, devices=2, pipeline=4)
+    assert (row["devices"], row["pipeline"], row["iterations"]) == (2, 1, 1)
+    assert bench_jax(2, 0.01, repeat=1, devices=1, pipeline=4)["pipeline"] == 4

@@ -30,7 +30,8 @@ from .result import IlcResult
 from .subbatch import plan_run, run_subbatches
 from .trial import make_trial, reached_goal
 
-__all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "PIPELINE_RUNS", "PIPELINE_BYTES"]
+__all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "row_bytes", "PIPELINE_RUNS",
+           "PIPELINE_BYTES"]
 
 # Runs a pipelined call holds at most by default (trials x batch, see pipeline_width),
 # and the bytes of the rows it writes (u_{k+1} and positions: 2n values per run, trial

@@ -22,8 +22,9 @@ import math
 import os
 from typing import NamedTuple
 
-__all__ = ["BUDGET_ENV", "RECORD_GRID_BYTES", "records_every_trial", "memory_estimate", "host_bytes", "device_bytes", "available_memory", "Available",
-           "available", "parse_bytes", "Plan", "plan_batch", "check_memory"]
+__all__ = ["BUDGET_ENV", "RECORD_GRID_BYTES", "records_every_trial", "memory_estimate", "host_bytes",
+           "device_bytes", "available_memory", "Available", "available", "parse_bytes", "Plan", "plan_batch",
+           "check_memory"]
 
 BUDGET_ENV = "JILC_MEMORY_BUDGET"
 _VALUE = 8  # bytes per value: float64 (a float32 run needs less on device; the estimate does not count on it)
