@@ -459,15 +459,14 @@ def sample(st: Static, p: Params, m: Models, c: Carry, j, u_j, on_grid=None):
         max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status,
         j_star=j_star, stop_joint=stop_joint, cylinder=cylinder, box=box,
     )
-    out = u_next
     if st.tie:  # what the sample emits, in three more fusions of at most 7 outputs
         # (one fusion of all 25, of two dtypes, was compiled to scalar code: 45 % of a
         # sample at batch 1024, measured with jax.profiler; these are vectorised)
         q, qd = la.tie((c.q, c.qd))
         max_abs, norm_max, q_rec = la.tie((c.max_abs, c.norm_max, c.q_rec))
-        out = la.tie(out)
+        u_next = la.tie(u_next)
         c = c._replace(q=q, qd=qd, max_abs=max_abs, norm_max=norm_max, q_rec=q_rec)
-    return c, out
+    return c, u_next
 
 
 def trial_stats(c: Carry) -> TrialStats:
