@@ -371,8 +371,9 @@ def main(argv=None) -> int:
     import jax
 
     import jilc
+    from jilc.engine.runtime import small_loop_bytes
 
-    jilc.use_host_devices()  # the bench's own process: one device per core, float64
+    jilc.use_host_devices()  # the bench's own process: one device per core, one-kernel small loops, float64
     jax.config.update("jax_enable_x64", True)
 
     fd_s = bench_forward_dynamics(1024)
@@ -443,7 +444,8 @@ def main(argv=None) -> int:
     tables = [paper_table(args.paper_dt, dtype) for dtype in args.dtype] if args.paper_dt else []
     paper_s = next((t["seconds"] for t in tables if t["dtype"] == "float64"), None)
     out = {"results": results, "paper_table_s": paper_s, "paper_table": tables, "peers": peers,
-           "peak_rss_mb": _peak_rss_mb(), "forward_dynamics_1024_s": fd_s}
+           "peak_rss_mb": _peak_rss_mb(), "forward_dynamics_1024_s": fd_s,
+           "small_loop_bytes": small_loop_bytes()}
     if args.json:
         print(json.dumps(out))
     else:

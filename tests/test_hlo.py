@@ -31,11 +31,25 @@ def _computations(text: str) -> dict:
     return out
 
 
+def _reaches_while(comps: dict, name: str, seen=None) -> bool:
+    """The computation runs a loop, itself or through the computations it calls (a loop
+    that XLA compiles into one kernel is a call of a computation holding the loop)."""
+    seen = set() if seen is None else seen
+    seen.add(name)
+    for line in comps[name]:
+        if " while(" in line:
+            return True
+        for callee in re.findall(r"(?:to_apply|calls)=%([\w.\-]+)", line):
+            if callee not in seen and callee in comps and _reaches_while(comps, callee, seen):
+                return True
+    return False
+
+
 def _inner_body(text: str) -> tuple:
     """(computations, name of the innermost loop body: one sample) of a compiled program."""
     comps = _computations(text)
     bodies = re.findall(r"while\(.*?body=%([\w.\-]+)", text)
-    inner = [b for b in bodies if not any(" while(" in line for line in comps[b])]
+    inner = [b for b in bodies if not _reaches_while(comps, b)]
     assert len(inner) == 1, inner
     return comps, inner[0]
 
@@ -54,12 +68,16 @@ def _paper_batch(B: int):
     return prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=1e-2, eps=1e3)
 
 
-def pipelined_kernels_per_sample(B: int, P: int) -> int:
-    """Kernels of one step of the pipelined call (P trials of B runs, engine/pipeline.py)."""
+def pipelined_program_text(B: int, P: int) -> str:
+    """The optimized HLO of the pipelined call (P trials of B runs, engine/pipeline.py)."""
     batch = _paper_batch(B)
     u = tuple(jnp.zeros((batch.st.samples, B)) for _ in range(3))
-    text = pipelined_iterations.lower(batch.st, P, batch.p, u, jnp.ones((B,), bool), 10).compile().as_text()
-    return _inner_kernels(text)
+    return pipelined_iterations.lower(batch.st, P, batch.p, u, jnp.ones((B,), bool), 10).compile().as_text()
+
+
+def pipelined_kernels_per_sample(B: int, P: int) -> int:
+    """Kernels of one step of the pipelined call."""
+    return _inner_kernels(pipelined_program_text(B, P))
 
 
 def _iteration_text(B: int, devices=None, record: bool = False) -> str:

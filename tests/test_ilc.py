@@ -341,7 +341,9 @@ def test_last_trial_positions_rerun_equal_the_recorded_ones():
     (learn=False, u donated); it must equal what recording every trial gives."""
     gains = jilc.stack_gains([SET1, jilc.paper_gains("set2"), SET1])
     kw = dict(dt=DT, max_iterations=6)
-    rerun = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co", "ilc"], **kw)
+    # one trial per call in both (saved trajectories imply it; a pipelined call is
+    # compiled apart and rounds differently, tests/test_pipeline.py)
+    rerun = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co", "ilc"], pipeline=1, **kw)
     recorded = jilc.run_ilc(ROBOT, ESTIMATE, gains, ["bea", "co", "ilc"], save_trajectories=1, **kw)
     np.testing.assert_array_equal(rerun.q, recorded.q)
     np.testing.assert_array_equal(rerun.u, recorded.u)
@@ -354,7 +356,8 @@ def test_resume_without_saved_trajectories():
     full = jilc.run_ilc(ROBOT, ESTIMATE, SET1, ["bea", "co"], checkpoint=lambda s: states.append(
         {k: np.copy(v) for k, v in s.items()}), **kw)
     assert "q_last" not in states[0] and states[0]["u"].shape == (full.t.size, 2, 3)
-    resumed = jilc.run_ilc(ROBOT, ESTIMATE, SET1, ["bea", "co"], resume_from=states[1], **kw)
+    # one trial per call, as with the checkpoint callback (test_pipeline.py resumes pipelined runs)
+    resumed = jilc.run_ilc(ROBOT, ESTIMATE, SET1, ["bea", "co"], resume_from=states[1], pipeline=1, **kw)
     for field in ("iterations", "max_abs_error", "u", "q"):
         np.testing.assert_array_equal(getattr(resumed, field), getattr(full, field), err_msg=field)
 
@@ -415,6 +418,19 @@ def test_memory_estimate_refuses_a_batch_that_cannot_fit():
 
 
 # --- sharding over devices ------------------------------------------------------------
+
+
+def test_batches_that_are_not_pipelined_are_sharded_by_default():
+    """README, Devices: batches of 5 runs or more are sharded, smaller ones (pipelined,
+    engine/loop.py) stay on one device."""
+    import jax
+
+    from jilc.engine.batch import SMALL_BATCH
+    from jilc.engine.parallel import SHARD_BATCH, choose_devices
+
+    assert SHARD_BATCH == SMALL_BATCH + 1 == 5
+    assert [choose_devices(B) for B in (1, 4, 5, 6, 16, 1024)] == [1, 1] + [len(jax.devices())] * 4
+    assert choose_devices(6, 1) == 1
 
 
 def test_sharded_batch_equals_unsharded():

@@ -1,11 +1,13 @@
 """Pipelined iterations (engine/pipeline.py): P trials per compiled call, each one
 sample behind the previous, give the results of one trial per call.
 
-The reference is the ordinary loop (``pipeline=1``), run in the same process. Batches
-of 2 or more runs must agree bit for bit: every trial computes the same operations
-on the same values. A batch of one run is compiled as scalar code without the
-pipeline and as vector code with it, which rounds differently (1e-14, as a batch of
-two copies of the run does), so it is compared to the batch tolerance.
+The reference is the ordinary loop (``pipeline=1``), run in the same process. Every
+trial computes the same operations on the same values, but the two are compiled
+differently: with one trial per call a batch of up to 8 runs is one kernel
+(engine/runtime.py), a pipelined call of more than 8 trial-runs is not, and a batch
+of one run is scalar code without the pipeline and vector code with it. Those round
+differently (up to 2e-13 relative, measured), so the floats are compared to the
+batch tolerance and the counts, flags and stop joints must be equal.
 """
 
 import numpy as np
@@ -27,7 +29,10 @@ def _run(gains, algos, **kw):
     return jilc.run_ilc(ROBOT, ESTIMATE, gains, algos, **kw)
 
 
-def _assert_same(a, b, rtol=0.0):
+ROUNDING = 1e-12  # as a batch against a loop of single runs (test_ilc.BATCH_RTOL)
+
+
+def _assert_same(a, b, rtol=ROUNDING):
     for f in FIELDS:
         x, y = np.asarray(getattr(a, f)), np.asarray(getattr(b, f))
         assert x.shape == y.shape, f
@@ -47,7 +52,7 @@ def _assert_same(a, b, rtol=0.0):
 CASE = dict(mu=0.03, eps=np.array([0.3, 0.3, 0.12]), max_iterations=11)
 
 
-def test_pipelined_batch_equals_one_trial_per_call_bit_for_bit():
+def test_pipelined_batch_equals_one_trial_per_call():
     gains, algos = jilc.stack_gains(SETS), ["ilc", "bea", "co"]
     one = _run(gains, algos, pipeline=1, **CASE)
     assert len(set(one.iterations.tolist())) > 1  # the runs stop at different trials
@@ -67,7 +72,7 @@ def test_a_trial_shorter_than_the_pipeline_is_run_to_its_end():
 def test_pipelined_single_run_equals_the_loop_to_rounding():
     for algo, g in (("ilc", SETS[2]), ("co", SETS[0])):
         one = _run(g, algo, pipeline=1, **CASE)
-        _assert_same(_run(g, algo, **CASE), one, rtol=1e-12)  # the default: 32 trials per call
+        _assert_same(_run(g, algo, **CASE), one)  # the default: 32 trials per call
 
 
 def test_pipeline_is_the_default_for_small_batches_only():

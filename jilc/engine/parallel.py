@@ -27,10 +27,17 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from .batch import SMALL_BATCH
+from .runtime import HOIST_BYTES, set_small_loop_bytes
+
 __all__ = ["SHARD_BATCH", "HOST_DEVICES_ENV", "host_device_count", "set_host_devices", "use_host_devices",
            "choose_devices", "Placement"]
 
-SHARD_BATCH = 16  # smaller batches run on one device (measured: 2 devices are 1.2x faster at 8 runs, 1.4x at 32)
+# Batches of SMALL_BATCH runs or fewer run on one device, as P pipelined trials per call
+# (engine/loop.py: pipeline_width); larger ones are sharded. Measured on the EPYC with
+# one-kernel loops (engine/runtime.py): the paper table at dt = 1e-5 (6 runs) took 29 /
+# 31 s on 2 devices against 37 / 45 s on one (62 / 60 s on one without them).
+SHARD_BATCH = SMALL_BATCH + 1
 
 
 HOST_DEVICES_ENV = "JILC_HOST_DEVICES"
@@ -50,12 +57,15 @@ def host_device_count(n: int | None = None) -> int:
     return int(n)
 
 
-def set_host_devices(n: int | None = None) -> int:
-    """Ask JAX's CPU backend for ``n`` devices (see :func:`use_host_devices`) without
-    starting any backend, so that :func:`jilc.engine.distributed.initialize` may still
-    follow. Returns ``n``; raises RuntimeError when the CPU backend already started
-    with another count."""
+def set_host_devices(n: int | None = None, loop_bytes: int | None = HOIST_BYTES) -> int:
+    """Ask JAX's CPU backend for ``n`` devices and for one-kernel loops of up to
+    ``loop_bytes`` per iteration (see :func:`use_host_devices`) without starting any
+    backend, so that :func:`jilc.engine.distributed.initialize` may still follow.
+    Returns ``n``; raises RuntimeError when the CPU backend already started with
+    another count."""
     n = host_device_count(n)
+    if loop_bytes is not None:
+        set_small_loop_bytes(loop_bytes)
     if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
         try:
             jax.config.update("jax_num_cpu_devices", n)
@@ -68,18 +78,20 @@ def set_host_devices(n: int | None = None) -> int:
     return n
 
 
-def use_host_devices(n: int | None = None) -> int:
-    """Split the host CPU into ``n`` JAX devices, so that large batches use every core.
+def use_host_devices(n: int | None = None, loop_bytes: int | None = HOIST_BYTES) -> int:
+    """Split the host CPU into ``n`` JAX devices, so that large batches use every core,
+    and let XLA compile a small batch's trial loop into one kernel.
 
     ``n`` defaults to ``$JILC_HOST_DEVICES``, else the number of cores this process
     may run on. It must be called before JAX starts its CPU backend (before the
-    first JAX operation); it sets JAX's ``jax_num_cpu_devices`` option and touches
-    no environment variable. ``XLA_FLAGS`` naming
-    ``--xla_force_host_platform_device_count`` wins over it. Returns the number of
-    devices JAX then has (on a GPU machine: its GPUs, whatever ``n``); this starts
-    the backends, so a multi-process run calls :func:`set_host_devices` instead.
+    first JAX operation); it sets JAX's ``jax_num_cpu_devices`` option and adds
+    ``loop_bytes`` to ``XLA_FLAGS`` (:mod:`jilc.engine.runtime`; None adds nothing).
+    ``XLA_FLAGS`` naming ``--xla_force_host_platform_device_count`` or
+    ``--xla_backend_extra_options`` wins over it. Returns the number of devices JAX
+    then has (on a GPU machine: its GPUs, whatever ``n``); this starts the backends,
+    so a multi-process run calls :func:`set_host_devices` instead.
     """
-    set_host_devices(n)
+    set_host_devices(n, loop_bytes)
     return len(jax.devices())
 
 

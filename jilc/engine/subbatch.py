@@ -5,7 +5,9 @@
 here as sub-batches of one size (a multiple of the device count; the last one padded
 with inactive copies of its last run), one after another, so that every sub-batch
 runs the same compiled program. Every run of a batch is independent of the others,
-so each run's results are those of one call, bit for bit (tested). The host keeps
+so each run's results are those of one call, to rounding where the sub-batch puts
+fewer runs on a device than one call would (XLA compiles each size apart; tested).
+The host keeps
 the whole batch's loop state and its results' u and q; the devices only the
 sub-batch being computed.
 
