@@ -138,3 +138,12 @@ def test_divisions_per_sample_as_the_readme_states():
     counts = inner_op_counts(1024)
     assert counts.get("divide") == 15
     assert counts.get("sqrt") == 1
+
+
+def test_flops_per_sample_as_the_readme_states():
+    """About 1,070 flops per run and sample for the paper arm, whose A, Ahat and bias
+    forces take the closed form (model/closed_form.py); the generic chain took about
+    1,500 (README, "Where the time goes")."""
+    counts = inner_op_counts(1024)
+    flops = sum(counts.get(k, 0) for k in ("multiply", "add", "subtract", "negate", "divide"))
+    assert 1000 <= flops <= 1150, counts

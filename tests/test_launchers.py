@@ -80,6 +80,30 @@ def _files(d: Path) -> set:
     return {str(p.relative_to(d)) for p in d.rglob("*") if p.is_file()}
 
 
+# One engine call of every job's runs (2 devices, 4 runs each) and one call per job (2
+# runs, one device) are compiled for different batch sizes per device, which round
+# differently (engine/runtime.py): floats agree to this, everything else exactly. The
+# sweep has a run that diverges (|e| near 1e12 rad), which amplifies the difference to
+# 5e-9 relative (measured).
+ROUNDING = 1e-8
+
+
+def _close(x, y) -> bool:
+    """JSON-like values equal, floats (and numbers written as text) to ROUNDING."""
+    if isinstance(x, dict):
+        return isinstance(y, dict) and x.keys() == y.keys() and all(_close(x[k], y[k]) for k in x)
+    if isinstance(x, list):
+        return isinstance(y, list) and len(x) == len(y) and all(_close(u, v) for u, v in zip(x, y))
+    if isinstance(x, str) and isinstance(y, str) and x != y:
+        try:
+            x, y = float(x), float(y)
+        except ValueError:
+            return False
+    if isinstance(x, float) or isinstance(y, float):
+        return bool(np.isclose(x, y, rtol=ROUNDING, atol=1e-14, equal_nan=True))
+    return x == y
+
+
 def _same_job_dir(a: Path, b: Path) -> None:
     """Two job directories hold the same files with the same contents (but the ignored)."""
     names = {f for f in _files(a) if f not in IGNORED_FILES}
@@ -90,12 +114,18 @@ def _same_job_dir(a: Path, b: Path) -> None:
                 assert x.files == y.files
                 for k in x.files:
                     assert x[k].dtype == y[k].dtype and x[k].shape == y[k].shape, (name, k)
-                    assert x[k].tobytes() == y[k].tobytes(), (a, k)  # bit for bit, NaNs included
+                    if x[k].dtype.kind == "f":
+                        np.testing.assert_allclose(x[k], y[k], rtol=ROUNDING, atol=1e-14, err_msg=f"{a} {k}")
+                    else:
+                        assert x[k].tobytes() == y[k].tobytes(), (a, k)
         elif name == "summary.json":
             x, y = (json.loads((d / name).read_text()) for d in (a, b))
             for field in IGNORED_SUMMARY_FIELDS:
                 x.pop(field), y.pop(field)
-            assert x == y, a
+            assert _close(x, y), a
+        elif name.endswith(".csv"):
+            x, y = ((d / name).read_text().splitlines() for d in (a, b))
+            assert _close([r.split(",") for r in x], [r.split(",") for r in y]), (a, name)
         else:
             assert (a / name).read_bytes() == (b / name).read_bytes(), (a, name)
 
@@ -134,7 +164,7 @@ def test_batched_launcher_writes_what_the_basic_launcher_writes_in_one_engine_ca
         failed = json.loads((batched / job / "failed.json").read_text())
         assert failed["error"].startswith("estimate.mass_scale") and not (batched / job / "summary.json").exists()
     rows = _sweep_rows(batched / "sweep_summary.csv")
-    assert rows == _sweep_rows(basic / "sweep_summary.csv")
+    assert _close(rows, _sweep_rows(basic / "sweep_summary.csv"))
     assert [(r["job"], r["status"]) for r in rows] == [(j, "ok") for j in OK_JOBS for _ in range(2)] + [
         (j, "failed") for j in FAILED_JOBS]
     assert list(rows[0])[:4] == ["job", "status", "gains.learning_scale", "estimate.mass_scale"]

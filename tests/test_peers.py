@@ -105,7 +105,7 @@ def test_peer_matches_numpy_ref(peer, make_case, substeps):
 
 def test_peers_refuse_another_structure():
     robot = jilc.paper_robot()
-    with pytest.raises(ValueError, match=r"^robot\.axes: the peers' closed form needs the paper arm's axes"):
+    with pytest.raises(ValueError, match=r"^robot\.axes: the closed form needs the paper arm's axes"):
         arm_constants(robot._replace(axes=np.array([[0.0, 0, 1], [0, 1, 0], [0, 1, 0]])))
     coms = np.array(robot.coms)
     coms[2, 0] = 0.01

@@ -6,8 +6,8 @@ trial computes the same operations on the same values, but the two are compiled
 differently: with one trial per call a batch of up to 8 runs is one kernel
 (engine/runtime.py), a pipelined call of more than 8 trial-runs is not, and a batch
 of one run is scalar code without the pipeline and vector code with it. Those round
-differently (up to 2e-13 relative, measured), so the floats are compared to the
-batch tolerance and the counts, flags and stop joints must be equal.
+differently (up to 2e-12 relative, measured), so the floats are compared to a
+tolerance and the counts, flags and stop joints must be equal.
 """
 
 import numpy as np
@@ -29,7 +29,7 @@ def _run(gains, algos, **kw):
     return jilc.run_ilc(ROBOT, ESTIMATE, gains, algos, **kw)
 
 
-ROUNDING = 1e-12  # as a batch against a loop of single runs (test_ilc.BATCH_RTOL)
+ROUNDING = 1e-11  # measured up to 1.8e-12 in u next to a cut that the later trials learn from
 
 
 def _assert_same(a, b, rtol=ROUNDING):

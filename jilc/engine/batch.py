@@ -18,6 +18,7 @@ import numpy as np
 
 from ..model.reference import desired as paper_desired
 from ..model.reference import disturbance as paper_disturbance
+from ..model import closed_form
 from ..model.robot import FIELD_NDIM, Robot, robot_batch_size, validate_robot
 from .gains import GAIN_FIELDS, Gains, gain_matrices
 
@@ -119,6 +120,7 @@ class Static:
     reference: Callable
     disturbance: Callable
     placements: tuple = (TORQUE,)  # the disturbance placements present in the batch (code for each)
+    closed_form: bool = False  # robot and estimate (every run) have the paper arm's structure (model/closed_form.py)
 
     @property
     def samples(self) -> int:
@@ -271,6 +273,7 @@ def prepare(
         robot=_Frozen(robot_fixed), estimate=_Frozen(estimate_fixed),
         reference=reference, disturbance=disturbance,
         placements=tuple(sorted({PLACEMENTS.index(x) for x in places})),
+        closed_form=closed_form.mismatch(robot) is None and closed_form.mismatch(estimate, "estimate") is None,
     )
     f = lambda x: jnp.asarray(x, dtype)
     p = Params(

@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from ..model import _linalg as la
+from ..model import closed_form as cf
 from ..model import dynamics as dyn
 from ..model.robot import Robot
 from .batch import ACCELERATION, BEA, CO, OUTPUT, TORQUE, Params, Static
@@ -219,18 +220,25 @@ def stage(st: Static, p: Params, m: Models, u_j, sig, q, qd, keep_Ahat=False, et
         eta = [p.disturbance_scale * eta_t[i] for i in range(n)]
     y, yd, ydd_offset = measured(st, p, sig, q, qd)
     trig = [la.sincos(qi) for qi in q]
-    chain = dyn.chain_kinematics(robot, q, trig)
-    if y is not q:  # the controller knows the measured output only
-        chain_hat = dyn.chain_kinematics(estimate, y, [la.sincos(yi) for yi in y])
+    trig_hat = trig if y is q else [la.sincos(yi) for yi in y]  # the controller knows the measured output only
+    if st.closed_form:  # the paper arm's structure (model/closed_form.py)
+        arm = cf.arm_terms(cf.constants(robot), trig[1], trig[2])
+        A = cf.mass_matrix_entries(arm)
+        Ahat = cf.mass_matrix_entries(cf.arm_terms(cf.constants(estimate), trig_hat[1], trig_hat[2]))
+        bias = cf.bias_entries(arm, qd)
     else:
-        chain_hat = chain if st.shared_kinematics else dyn.chain_kinematics(estimate, q, trig)
-    A = dyn.mass_matrix_entries(robot, chain)
-    Ahat = dyn.mass_matrix_entries(estimate, chain_hat)
+        chain = dyn.chain_kinematics(robot, q, trig)
+        if y is not q or not st.shared_kinematics:
+            chain_hat = dyn.chain_kinematics(estimate, y, trig_hat)
+        else:
+            chain_hat = chain
+        A = dyn.mass_matrix_entries(robot, chain)
+        Ahat = dyn.mass_matrix_entries(estimate, chain_hat)
+        bias = dyn.rnea_entries(robot, chain, qd, None, gravity=True)
     e = [q_d[i] - y[i] for i in range(n)]
     ed = [qd_d[i] - yd[i] for i in range(n)]
     Kp_e, Kv_ed = _mat(p.Kp, e, st.diagonal_gains), _mat(p.Kv, ed, st.diagonal_gains)
     fb = _mat(Ahat, [qdd_d[i] + Kv_ed[i] + Kp_e[i] for i in range(n)])  # (3.1)
-    bias = dyn.rnea_entries(robot, chain, qd, None, gravity=True)
     fric = dyn.friction_entries(robot, qd)
     torque = _placed(st, p, TORQUE, eta)
     if torque is None:

@@ -1,24 +1,10 @@
 """What both peers compute with: one ILC iteration's batch as plain NumPy arrays.
 
 The peers write the paper arm's dynamics in closed form, as a user who wants speed
-would. On the paper's chain (joint axes z, -x, -x) joints 2 and 3 turn about the same
-axis of link 1's frame, so with gravity along z, the links' x offsets zero and no
-x-products of inertia for links 2 and 3, A(q) is block diagonal, A = diag(A11, M)
-with M the 2x2 inertia of a planar two-link arm, and q_1 drops out. In link 1's frame
-a vector v = (v_y, v_z) of link i at angle theta (q_2, or q_2 + q_3) reads
-e^{-i theta} (v_y + i v_z) as a complex number; from the kinetic energy:
-
-    A11 = K0 + m2 Y2^2 + m3 Y3^2 + Izz_w,2(q2) + Izz_w,3(q2 + q3)
-    M   = [[alpha + beta + 2 gamma, beta + gamma], [beta + gamma, beta]],
-          gamma(q3) = m3 Re(e^{i q3} kappa), kappa = r2 conj(a3)
-
-(Y_i: the horizontal distance of COM_i from the axis of joint 1; Izz_w(theta) =
-Iyy s^2 - 2 Iyz s c + Izz c^2), and n(q, q') from its Christoffel symbols (2.2):
-
-    n1 = (dA11/dq2 q2' + dA11/dq3 q3') q1'
-    n2 = -1/2 dA11/dq2 q1'^2 + gamma' (2 q2' q3' + q3'^2) + g2
-    n3 = -1/2 dA11/dq3 q1'^2 - gamma' q2'^2 + g3
-
+would: A(q) = diag(A11, M) with M the 2x2 inertia of a planar two-link arm, and the
+bias forces from A's Christoffel symbols (2.2), the formulas of
+:mod:`jilc.model.closed_form` (which the engine also takes for this arm), written
+again in each peer's own scalar or array code,
 plus friction. :func:`arm_constants` turns a :class:`jilc.Robot` into the constants
 of these formulas and refuses a robot of another structure; :func:`problem` builds
 the batch (gains, stop rules, the grid and the time-only signals, tabulated once).
@@ -31,14 +17,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..model.robot import PAPER_AXES
+from ..model import closed_form
 
 __all__ = ["CONSTANTS", "ILC", "BEA", "CO", "PLACEMENTS", "Problem", "PeerResult", "arm_constants", "problem"]
 
 # The closed form's constants of one arm, in this order (see the module doc).
-CONSTANTS = ("K0", "m2", "m3", "P2y", "a2y", "a2z", "r2y", "r2z", "a3y", "a3z",
-             "Iyy2", "Izz2", "Iyz2", "Iyy3", "Izz3", "Iyz3", "alpha", "beta", "kr", "ki", "gz",
-             "b1", "b2", "b3", "f1", "f2", "f3")
+CONSTANTS = closed_form.CONSTANTS + ("b1", "b2", "b3", "f1", "f2", "f3")
 ILC, BEA, CO = 0, 1, 2  # algorithm codes, as the engine's
 ALGORITHMS = ("ilc", "bea", "co")
 PLACEMENTS = ("torque", "acceleration")  # where the scaled disturbance enters (codes 0, 1)
@@ -48,40 +32,24 @@ def arm_constants(robot, name: str = "robot") -> np.ndarray:
     """The closed form's constants (CONSTANTS order) of one robot with the paper arm's structure.
 
     Args:
-      robot: a :class:`jilc.Robot` with unbatched fields: joint axes z, -x, -x (paper
-        Table 1), gravity along z, links 1-2 and the COMs of links 2-3 without x
-        component, links 2-3 without x-products of inertia (paper_robot, paper_estimate
-        and the calibrated model all are).
+      robot: a :class:`jilc.Robot` with unbatched fields and the structure of
+        :mod:`jilc.model.closed_form` (paper_robot, paper_estimate and the calibrated
+        model have it).
 
     Returns:
-      (27,) float64.
+      (27,) float64: :data:`jilc.model.closed_form.CONSTANTS`, then viscous and Coulomb friction.
     """
-    f = {k: np.asarray(getattr(robot, k), dtype=np.float64) for k in robot._fields}
-    if f["masses"].shape != (3,):
+    masses = np.asarray(robot.masses)
+    if masses.shape != (3,):
         raise ValueError(f"{name}.masses: the peers take one 3-joint robot (no model variants), "
-                         f"got shape {f['masses'].shape}")
-    if not np.array_equal(f["axes"], np.asarray(PAPER_AXES)):
-        raise ValueError(f"{name}.axes: the peers' closed form needs the paper arm's axes {PAPER_AXES}, "
-                         f"got {f['axes'].tolist()}")
-    for label, value in ((f"{name}.gravity[0:2]", f["gravity"][:2]), (f"{name}.links[0:2, 0]", f["links"][:2, 0]),
-                         (f"{name}.coms[1:3, 0]", f["coms"][1:, 0]),
-                         (f"{name}.inertias[1:3, 0, 1:3]", f["inertias"][1:, 0, 1:])):
-        if np.any(value != 0.0):
-            raise ValueError(f"{label}: the peers' closed form needs zeros here, got {value.tolist()}")
-    m1, m2, m3 = f["masses"]
-    c1, I1, I2, I3 = f["coms"][0], *f["inertias"]
-    (P2y, _), (r2y, r2z), (a2y, a2z), (a3y, a3z) = f["links"][0, 1:], f["links"][1, 1:], f["coms"][1, 1:], f["coms"][2, 1:]
-    values = dict(
-        K0=I1[2, 2] + m1 * (c1[0] ** 2 + c1[1] ** 2), m2=m2, m3=m3, P2y=P2y, a2y=a2y, a2z=a2z,
-        r2y=r2y, r2z=r2z, a3y=a3y, a3z=a3z, Iyy2=I2[1, 1], Izz2=I2[2, 2], Iyz2=I2[1, 2],
-        Iyy3=I3[1, 1], Izz3=I3[2, 2], Iyz3=I3[1, 2],
-        alpha=m2 * (a2y ** 2 + a2z ** 2) + I2[0, 0] + m3 * (r2y ** 2 + r2z ** 2),
-        beta=m3 * (a3y ** 2 + a3z ** 2) + I3[0, 0],
-        kr=r2y * a3y + r2z * a3z, ki=r2z * a3y - r2y * a3z, gz=f["gravity"][2],
-        b1=f["viscous"][0], b2=f["viscous"][1], b3=f["viscous"][2],
-        f1=f["coulomb"][0], f2=f["coulomb"][1], f3=f["coulomb"][2],
-    )
-    return np.array([values[k] for k in CONSTANTS], dtype=np.float64)
+                         f"got shape {masses.shape}")
+    why = closed_form.mismatch(robot, name)
+    if why is not None:
+        raise ValueError(why)
+    values = closed_form.constants(robot._replace(**{k: np.asarray(getattr(robot, k), np.float64)
+                                                      for k in robot._fields}))
+    friction = [float(x) for x in (*np.asarray(robot.viscous), *np.asarray(robot.coulomb))]
+    return np.array([float(values[k]) for k in closed_form.CONSTANTS] + friction, dtype=np.float64)
 
 
 class Problem(NamedTuple):
