@@ -33,6 +33,23 @@ import time
 import numpy as np
 
 
+def _release_memory() -> None:
+    """Between rows: drop the compiled programs and the arrays no row holds, and hand
+    the freed heap back to the system (glibc keeps large freed blocks for reuse, so
+    one row's buffers would otherwise stay resident under the next row's)."""
+    import ctypes
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: nothing to trim
+        pass
+
+
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -379,6 +396,12 @@ def main(argv=None) -> int:
     fd_s = bench_forward_dynamics(1024)
     print(f"forward_dynamics over 1024 states: {fd_s * 1e6:.1f} us per call", file=sys.stderr)
     results = []
+
+    def record(row):  # each row with the process's peak RSS so far (after the row)
+        row["peak_rss_mb_so_far"] = _peak_rss_mb()
+        results.append(row)
+        _release_memory()
+
     for B in args.batch:
         counts = args.devices or [None]
         if args.devices is None and B == max(args.batch) and len(jax.devices()) > 1 and B >= 64:
@@ -386,7 +409,7 @@ def main(argv=None) -> int:
         for devices, dtype in [(d, t) for t in args.dtype for d in counts]:
             row = bench_jax(B, args.dt, args.substeps, args.repeat, devices, dtype, args.iterations,
                             pipeline=args.pipeline)
-            results.append(row)
+            record(row)
             print(f"jax   B={B:5d} dt={args.dt:g} substeps={args.substeps} {dtype} devices={row['devices']}: "
                   f"{row['trial_steps_per_s']:.3e} trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, "
                   f"compile {row['compile_s']:.1f} s" + (f", {row['pipeline']} trials per call" if row["pipeline"] > 1
@@ -394,14 +417,14 @@ def main(argv=None) -> int:
     for B in args.ur5_batch:
         row = bench_jax(B, args.dt, args.substeps, args.repeat, None, "float64", args.iterations,
                         pipeline=args.pipeline, arm="ur5")
-        results.append(row)
+        record(row)
         print(f"jax   B={B:5d} UR5 arm n={row['n']} devices={row['devices']}: {row['trial_steps_per_s']:.3e} "
               f"trial-steps/s, {row['s_per_iteration']:.3f} s/iteration, compile {row['compile_s']:.1f} s",
               file=sys.stderr)
     for B in args.variant_batch:
         row = bench_jax(B, args.dt, args.substeps, args.repeat, None, "float64", args.iterations, variants=True,
                         pipeline=args.pipeline)
-        results.append(row)
+        record(row)
         fixed = next((r for r in results if r["impl"] == "jax" and r["batch"] == B and r["dtype"] == "float64"
                       and r["devices"] == row["devices"]), None)
         ratio = f", {row['trial_steps_per_s'] / fixed['trial_steps_per_s']:.2f}x the folded path" if fixed else ""
@@ -410,12 +433,12 @@ def main(argv=None) -> int:
     if args.single_dt:
         row = bench_jax(1, args.single_dt, 1, max(1, args.repeat - 1), iterations=args.iterations,
                         pipeline=args.pipeline)
-        results.append(row)
+        record(row)
         print(f"jax   B=1 dt={args.single_dt:g}: {row['s_per_iteration']:.3f} s per ILC iteration",
               file=sys.stderr)
     for B in args.numpy_batch:
         row = bench_numpy(B, args.dt, samples=1000 if B <= 64 else 20, repeat=3 if B <= 64 else 1)
-        results.append(row)
+        record(row)
         jax_row = max((r for r in results if r["impl"] == "jax" and r["batch"] == B
                        and r["dt"] == args.dt and r["dtype"] == "float64"),
                       key=lambda r: r["trial_steps_per_s"], default=None)
@@ -432,7 +455,7 @@ def main(argv=None) -> int:
         for B, dt, substeps in cases:
             samples = numpy_peer_samples(B, dt, args.numpy_peer_samples) if impl == "numpy-batch" else None
             row = bench_peer(impl, B, dt, substeps, args.repeat, samples)
-            results.append(row)
+            record(row)
             jax_row = next((r for r in results if r["impl"] == "jax" and r["batch"] == B and r["dt"] == dt
                             and r["dtype"] == "float64" and r["substeps"] == substeps), None)
             ratio = f", jax/{impl} = {jax_row['trial_steps_per_s'] / row['trial_steps_per_s']:.3g}x" if jax_row else ""

@@ -52,6 +52,10 @@ def test_bench_json_schema():
         assert jax_row["ratio_numba"] is None
     assert "ratio_numba" not in rows["jax-variants"]  # the peers fold one robot: no variant ratio
     assert out["peak_rss_mb"] > 0
+    # every row records the process's peak RSS after it (the bench frees its memory between rows)
+    so_far = [r["peak_rss_mb_so_far"] for r in out["results"]]
+    assert all(0 < a <= b for a, b in zip(so_far, so_far[1:])) and so_far[-1] <= out["peak_rss_mb"]
+    assert out["small_loop_bytes"] == 24 * 1024
 
 
 def test_numpy_peer_prefix():
