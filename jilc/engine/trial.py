@@ -222,6 +222,9 @@ def stage(st: Static, p: Params, m: Models, u_j, sig, q, qd, keep_Ahat=False, et
     trig = [la.sincos(qi) for qi in q]
     trig_hat = trig if y is q else [la.sincos(yi) for yi in y]  # the controller knows the measured output only
     if st.closed_form:  # the paper arm's structure (model/closed_form.py)
+        # the constants are derived here, in every stage: for model variants XLA fuses
+        # their arithmetic into the stage (computed once per trial outside the scan, the
+        # stage fusions read them as ~40 more arrays: 1024 variants 1.3e7 -> 8.7e6 trial-steps/s)
         arm = cf.arm_terms(cf.constants(robot), trig[1], trig[2])
         A = cf.mass_matrix_entries(arm)
         Ahat = cf.mass_matrix_entries(cf.arm_terms(cf.constants(estimate), trig_hat[1], trig_hat[2]))
