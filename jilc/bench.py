@@ -139,7 +139,7 @@ def bench_jax(B: int, dt: float, substeps: int = 1, repeat: int = 3, devices: in
 
     t0 = time.perf_counter()
     if P == 1:
-        compiled = _iteration.lower(st, p, fresh_u(), active, False).compile()
+        compiled = _iteration.lower(st, p, fresh_u(), active, False, mesh=place.mesh).compile()
         call = lambda u: compiled(p, u, active, False)
     else:  # no run stops: every call's P trials are all counted
         compiled = pipelined_iterations.lower(st, P, p, fresh_u(), active, 2 ** 30).compile()

@@ -87,7 +87,8 @@ def _iteration_text(B: int, devices=None, record: bool = False) -> str:
     place = Placement(B, choose_devices(B, devices))
     u = tuple(place.zeros((batch.st.samples, B), "float64") for _ in range(3))
     active = place.put(np.ones((B,), bool), fill=False)
-    return _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False, record=record).compile().as_text()
+    return _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False, record=record,
+                           mesh=place.mesh).compile().as_text()
 
 
 def kernels_per_sample(B: int) -> int:
@@ -147,3 +148,19 @@ def test_flops_per_sample_as_the_readme_states():
     counts = inner_op_counts(1024)
     flops = sum(counts.get(k, 0) for k in ("multiply", "add", "subtract", "negate", "divide"))
     assert 1000 <= flops <= 1150, counts
+
+
+COLLECTIVES = ("all-reduce", "all-gather", "all-to-all", "collective-permute", "reduce-scatter")
+
+
+@pytest.mark.parametrize("B", [6, 1024])
+def test_a_sharded_iteration_needs_no_communication(B):
+    """Sharded over 2 devices, each device runs the trial loop of its own runs (README,
+    "Devices"): the compiled iteration has no collective, so no device waits for the
+    other at a chunk boundary. One device's compiled program, the other's is the same."""
+    text = _iteration_text(B, devices=2)
+    ops = [op for op in COLLECTIVES if re.search(rf"\s{op}(-start)?\(", text)]
+    assert ops == [], ops
+    comps, inner = _inner_body(text)  # the per-device sample: B / 2 runs
+    assert any(f"f64[{B // 2}]" in line for line in comps[inner] + [l for c in comps.values() for l in c])
+    assert not any(f"f64[{B}]" in line for c in comps.values() for line in c)

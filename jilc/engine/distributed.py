@@ -342,10 +342,18 @@ def guard(code: int = EXIT_DISTRIBUTED):
     try:
         yield
     except BaseException as err:  # noqa: BLE001 - every way out must end the process group
-        import jax
-
-        why = " (a collective failed: did another process die?)" if isinstance(err, jax.errors.JaxRuntimeError) else ""
+        why = " (a collective failed: did another process die?)" if _collective_failed(err) else ""
         fail(f"distributed: process {process_index()} stopped{why}: {_one_line(err)}", code)
+
+
+def _collective_failed(err: BaseException) -> bool:
+    """The error came from XLA's runtime: a failed transfer between processes (raised as
+    a JaxRuntimeError, or as a ValueError naming the Gloo collective when a result is
+    gathered)."""
+    import jax
+
+    return isinstance(err, jax.errors.JaxRuntimeError) or (
+        isinstance(err, ValueError) and "Gloo" in str(err))
 
 
 def finish(timeout: int = 24 * 3600) -> None:

@@ -17,6 +17,7 @@ from typing import Callable, NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import PartitionSpec
 
 from ..model.reference import desired as paper_desired
 from ..model.reference import disturbance as paper_disturbance
@@ -39,20 +40,41 @@ __all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "row_bytes
 PIPELINE_RUNS, PIPELINE_BYTES = 32, 2 ** 30
 
 
-@functools.partial(jax.jit, static_argnames=("st", "record", "learn"), donate_argnames=("u", "q_base"))
-def _iteration(st: Static, p: Params, u, active, last, record=False, learn=True, q_base=None):
-    """Trial k and update for the whole batch; runs that finish keep their u_k.
-
-    ``learn=False`` only measures the trial (the returned u is u_k). With ``record``
-    the active runs' positions are written into ``q_base`` (donated; default zeros),
-    whose inactive columns come back as they were.
-    Returns (u_{k+1}, TrialStats, goal (B,), recorded positions or None).
-    """
+def _one_iteration(st: Static, p: Params, u, active, last, record, learn, q_base):
+    """:func:`_iteration` of the runs at hand (all of them, or one device's)."""
     u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn, q_base)
     goal = reached_goal(st, p, stats, active)
     keep = goal | stats.diverged | ~active | last  # the feed-forward of the last trial
     u_out = tuple(jnp.where(keep, u[i], u_next[i]) for i in range(st.n))
     return u_out, stats, goal, q_traj
+
+
+def _runs_last(tree):
+    """The partition of every array of ``tree`` over the mesh axis "b": its last axis
+    (the batch) sharded, scalars replicated."""
+    return jax.tree_util.tree_map(lambda x: PartitionSpec(*([None] * (jnp.ndim(x) - 1)), "b")
+                                  if jnp.ndim(x) else PartitionSpec(), tree)
+
+
+@functools.partial(jax.jit, static_argnames=("st", "record", "learn", "mesh"), donate_argnames=("u", "q_base"))
+def _iteration(st: Static, p: Params, u, active, last, record=False, learn=True, q_base=None, mesh=None):
+    """Trial k and update for the whole batch; runs that finish keep their u_k.
+
+    ``learn=False`` only measures the trial (the returned u is u_k). With ``record``
+    the active runs' positions are written into ``q_base`` (donated; default zeros),
+    whose inactive columns come back as they were. With a ``mesh`` (the batch sharded
+    over its axis "b", :class:`jilc.engine.parallel.Placement`) every device runs the
+    trial of its own runs, its own loop ending when none of them is alive: no
+    communication between the devices (the runs are independent).
+    Returns (u_{k+1}, TrialStats, goal (B,), recorded positions or None).
+    """
+    one = functools.partial(_one_iteration, st, record=record, learn=learn)
+    if mesh is None:
+        return one(p, u, active, last, q_base=q_base)
+    args = (p, u, active, last, q_base)
+    out = jax.eval_shape(lambda *a: one(*a[:4], q_base=a[4]), *args)
+    return jax.shard_map(lambda *a: one(*a[:4], q_base=a[4]), mesh=mesh, in_specs=_runs_last(args),
+                         out_specs=_runs_last(out), check_vma=False)(*args)
 
 
 def compile_count() -> int:
@@ -356,7 +378,7 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
         if P == 1:
             ran = s.active
             u, stats, goal, q_k = _iteration(st, p, u, place.put(ran, fill=False), k == K - 1,
-                                             record=bool(every) or keep, q_base=q_dev)
+                                             record=bool(every) or keep, q_base=q_dev, mesh=place.mesh)
             if keep:
                 q_dev, recorded = q_k, recorded | ran
             stats = jax.tree_util.tree_map(place.take, stats)
@@ -387,7 +409,7 @@ def _loop(batch, s: LoopState, *, K, traj_idx, T, progress, checkpoint, devices,
         # The trajectory of each run's last trial: rerun it once with its final u,
         # measuring only (u is donated to it; its host copy is above).
         everyone = place.put(np.ones((B,), bool), fill=False)
-        _, _, _, q_traj = _iteration(st, p, u, everyone, True, record=True, learn=False)
+        _, _, _, q_traj = _iteration(st, p, u, everyone, True, record=True, learn=False, mesh=place.mesh)
         del u
         q_last = runs_first(q_traj)
         del q_traj

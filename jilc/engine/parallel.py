@@ -6,9 +6,11 @@ The same code serves every backend (CPU, GPU) and one process or several
 each process places its own shards (:meth:`Placement.put` builds the global array
 from the host copy that every process holds) and sees the whole of a result
 (:meth:`Placement.take` gathers the shards of the other processes). Every run of a
-batch is independent, so sharding the batch axis needs no communication but the
-trial's "is any run alive" test; a batch whose size is not a multiple of the device
-count is padded with copies of its last run, kept inactive, and the padding is dropped.
+batch is independent, so each device runs the trial of its own runs
+(``jax.shard_map`` in :func:`jilc.engine.loop._iteration`), its loop ending when none
+of them is alive: no communication inside an iteration. A batch whose size is not a
+multiple of the device count is padded with copies of its last run, kept inactive,
+and the padding is dropped.
 
 On CPU, JAX sees one device unless it is told to split the host:
 :func:`use_host_devices` does that (the CLI, the bench and the notebook call it;
