@@ -164,3 +164,14 @@ def test_a_sharded_iteration_needs_no_communication(B):
     comps, inner = _inner_body(text)  # the per-device sample: B / 2 runs
     assert any(f"f64[{B // 2}]" in line for line in comps[inner] + [l for c in comps.values() for l in c])
     assert not any(f"f64[{B}]" in line for c in comps.values() for line in c)
+
+
+@pytest.mark.parametrize("B", [1, 6, 1024])
+def test_the_compiled_iteration_calls_no_sine_or_cosine(B):
+    """sin and cos of the joint angles and of time (reference and disturbance) are
+    inline polynomials (model/_linalg.py: sincos, sincos_of_time), not calls of libm
+    (README, "Where the time goes"); the disturbance's exp remain: 2 per stage time."""
+    text = _iteration_text(B)
+    ops = re.findall(r"= \S+ (sine|cosine|tan|exponential)\(", text)
+    assert "sine" not in ops and "cosine" not in ops and "tan" not in ops
+    assert 0 < ops.count("exponential")

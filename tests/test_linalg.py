@@ -39,6 +39,31 @@ def test_sincos_float32():
     assert np.max(np.abs(np.asarray(s, np.float64) - np.sin(ref))) <= 5 * ulp
 
 
+def test_sincos_of_time_is_sincos_with_the_exact_derivatives():
+    t = np.random.default_rng(2).uniform(-20.0, 20.0, 10_000)
+    (c, s), (dc, ds) = jax.jvp(la.sincos_of_time, (jnp.asarray(t),), (jnp.ones_like(t),))
+    c0, s0 = la.sincos(t)
+    assert np.array_equal(np.asarray(c), np.asarray(c0)) and np.array_equal(np.asarray(s), np.asarray(s0))
+    np.testing.assert_allclose(np.asarray(dc), -np.sin(t), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(np.asarray(ds), np.cos(t), rtol=0, atol=2.3e-16)
+    # second order (an output disturbance's eta''): -cos, -sin
+    dd = jax.vmap(jax.grad(jax.grad(lambda x: la.sincos_of_time(x)[1])))(jnp.asarray(t))
+    np.testing.assert_allclose(np.asarray(dd), -np.sin(t), rtol=0, atol=4.5e-16)
+
+
+def test_the_papers_signals_match_numpys_sin_and_cos():
+    from jilc.model.reference import desired, disturbance
+
+    t = np.linspace(0.0, 2.0 * np.pi, 100_001)
+    q, qd, qdd = (np.asarray(x) for x in jax.jit(desired)(t))
+    np.testing.assert_allclose(q, np.stack([4 * np.sin(t), 2 * np.cos(t), 0.8 * np.cos(2 * t)], -1), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(qd, np.stack([4 * np.cos(t), -2 * np.sin(t), -1.6 * np.sin(2 * t)], -1), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(qdd, np.stack([-4 * np.sin(t), -2 * np.cos(t), -3.2 * np.cos(2 * t)], -1), rtol=0,
+                               atol=1e-15)
+    eta = np.asarray(jax.jit(disturbance)(t))
+    np.testing.assert_allclose(eta[:, 2], 0.5 * (1 - np.cos(2 * t)), rtol=0, atol=2.3e-16)
+
+
 @pytest.mark.parametrize("axis", [(0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0)])
 def test_rodrigues_of_a_coordinate_axis_is_an_exact_elementary_rotation(axis):
     q = jnp.array([0.3, -2.0, 4.0])

@@ -338,3 +338,20 @@ def sincos(x):
     sin = jnp.where(m >= 2.0, -sin, sin)
     cos = jnp.where((m == 1.0) | (m == 2.0), -cos, cos)
     return cos, sin
+
+
+@jax.custom_jvp
+def sincos_of_time(t):
+    """:func:`sincos` for the signals of time (references, disturbances), with the exact
+    derivatives (d cos = -sin dt, d sin = cos dt: an output disturbance's eta' and eta''
+    come from forward mode). For a scalar t the engine evaluates once per stage time,
+    XLA's CPU backend calls libm's sincos; this is inline arithmetic (README, "Where the
+    time goes")."""
+    return sincos(t)
+
+
+@sincos_of_time.defjvp
+def _sincos_of_time_jvp(primals, tangents):
+    (t,), (dt,) = primals, tangents
+    c, s = sincos_of_time(t)
+    return (c, s), (-s * dt, c * dt)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ._linalg import sincos_of_time
+
 __all__ = ["desired", "disturbance", "PERIOD"]
 
 PERIOD = 2.0 * jnp.pi  # T of (3.3)
@@ -12,8 +14,8 @@ PERIOD = 2.0 * jnp.pi  # T of (3.3)
 def desired(t):
     """q_d, q'_d, q''_d of (3.3) at times ``t`` (any shape S), each of shape S + (3,)."""
     t = jnp.asarray(t)
-    s1, c1 = jnp.sin(t), jnp.cos(t)
-    s2, c2 = jnp.sin(2.0 * t), jnp.cos(2.0 * t)
+    c1, s1 = sincos_of_time(t)  # inline arithmetic, not libm calls (_linalg.sincos_of_time)
+    c2, s2 = sincos_of_time(2.0 * t)
     q = jnp.stack([4.0 * s1, 2.0 * c1, 0.8 * c2], axis=-1)
     qd = jnp.stack([4.0 * c1, -2.0 * s1, -1.6 * s2], axis=-1)
     qdd = jnp.stack([-4.0 * s1, -2.0 * c1, -3.2 * c2], axis=-1)
@@ -27,7 +29,7 @@ def disturbance(t):
         [
             3.0 * t * jnp.exp(-0.5 * t),
             1.0 - jnp.exp(-4.0 * t) * (1.0 + 4.0 * t),
-            0.5 * (1.0 - jnp.cos(2.0 * t)),
+            0.5 * (1.0 - sincos_of_time(2.0 * t)[0]),
         ],
         axis=-1,
     )
