@@ -235,6 +235,45 @@ def test_no_recompilation_across_iterations_or_gain_changes():
     assert compile_count() > before
 
 
+def test_a_sharded_iteration_traces_its_trial_once(monkeypatch):
+    """Compiling the iteration of a sharded batch traces one sample's code once (its
+    outputs' shapes come without a second trace; README, "Devices")."""
+    import jax
+
+    from jilc.engine import trial
+    from jilc.engine.parallel import Placement
+
+    calls = []
+    sample = trial.sample
+    monkeypatch.setattr(trial, "sample", lambda *a, **k: calls.append(1) or sample(*a, **k))
+    gains = jilc.stack_gains([jilc.paper_gains(s) for s in ("set1", "set2", "set3") for _ in range(2)])
+    batch = prepare(ROBOT, ESTIMATE, gains, ["bea", "co"] * 3, dt=0.0113)
+    place = Placement(6, 2)
+    u = tuple(place.zeros((batch.st.samples, 6), "float64") for _ in range(3))
+    active = place.put(np.ones((6,), bool), fill=False)
+    _iteration.lower(batch.st, place.put_tree(batch.p), u, active, False, mesh=place.mesh)
+    assert len(calls) == 1
+    jax.clear_caches()
+
+
+def test_the_default_box_evaluates_the_reference_as_one_program(caplog):
+    """prepare's default CO box evaluates q_d on 100,001 points in one compiled program,
+    not one per jnp call of the reference (that took 0.9 s of every run)."""
+    import logging
+
+    import jax
+
+    from jilc.engine.batch import default_bounds
+
+    reference = lambda t: jilc.model.reference.desired(t)  # noqa: E731 (a function no test has compiled)
+    with caplog.at_level(logging.DEBUG, logger="jax"), jax.log_compiles(True):
+        q_min, q_max = default_bounds(0.3, reference=reference)
+    compiles = [r for r in caplog.records if "Finished XLA compilation" in r.getMessage()]
+    assert len(compiles) == 1, [r.getMessage() for r in compiles]
+    np.testing.assert_allclose(q_max, np.array([4.0, 2.0, 0.8]) + 0.3, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(q_min, -q_max)
+
+
 # --- divergence -----------------------------------------------------------------------
 
 

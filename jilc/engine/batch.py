@@ -10,9 +10,11 @@ jit cache key); what may differ per run is an array leaf of :class:`Params`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Callable, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -52,6 +54,13 @@ def check_positive_int(value, name: str) -> int:
     return int(value)
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _positions(reference: Callable, t):
+    """q_d of ``reference`` at times ``t``, as one compiled program (op by op, each jnp
+    call of the paper's reference was a program of its own: 0.9 s at every prepare)."""
+    return reference(t)[0]
+
+
 def default_bounds(eps=0.3, T: float = 2.0 * math.pi, num: int = 100_001,
                    reference: Callable = paper_desired):
     """The default CO box (docs/model.md#2-assumptions-where-the-paper-is-silent): Q_max_i = max_t |q_d,i(t)| + eps, Q_min = -Q_max. Returns (Q_min, Q_max).
@@ -60,7 +69,7 @@ def default_bounds(eps=0.3, T: float = 2.0 * math.pi, num: int = 100_001,
     the maximum is taken over ``num`` points of [0, T] of ``reference``.
     """
     t = np.linspace(0.0, T, num)
-    peak = np.max(np.abs(np.asarray(reference(t)[0], dtype=np.float64)), axis=0)
+    peak = np.max(np.abs(np.asarray(_positions(reference, t), dtype=np.float64)), axis=0)
     q_max = peak + np.asarray(eps, dtype=np.float64)[..., None]
     return -q_max, q_max
 

@@ -29,7 +29,7 @@ from .parallel import Placement, choose_devices
 from .pipeline import pipelined_iterations
 from .result import IlcResult
 from .subbatch import plan_run, run_subbatches
-from .trial import make_trial, reached_goal
+from .trial import initial_carry, make_trial, reached_goal, trial_stats
 
 __all__ = ["LoopState", "run_ilc", "compile_count", "pipeline_width", "row_bytes", "PIPELINE_RUNS",
            "PIPELINE_BYTES"]
@@ -72,7 +72,10 @@ def _iteration(st: Static, p: Params, u, active, last, record=False, learn=True,
     if mesh is None:
         return one(p, u, active, last, q_base=q_base)
     args = (p, u, active, last, q_base)
-    out = jax.eval_shape(lambda *a: one(*a[:4], q_base=a[4]), *args)
+    # the outputs' shapes without tracing the trial twice: u_{k+1} and the positions
+    # are shaped as u, the goal as ``active``, the statistics as those of sample 0
+    stats = jax.eval_shape(lambda a: trial_stats(initial_carry(st, a)), active)
+    out = (u, stats, active, u if record else None)
     return jax.shard_map(lambda *a: one(*a[:4], q_base=a[4]), mesh=mesh, in_specs=_runs_last(args),
                          out_specs=_runs_last(out), check_vma=False)(*args)
 
