@@ -1,0 +1,106 @@
+"""The machine code XLA makes of the trial (README, "Where the time goes"): the
+instruction mix of the loops of the compiled kernels, read from the object files that
+``--xla_dump_to`` writes, disassembled by binutils' objdump."""
+
+import collections
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.skipif(shutil.which("objdump") is None, reason="needs binutils' objdump")
+
+# Compiles the paper arm's iteration of B runs on `devices` devices, its kernels dumped.
+COMPILE = """
+import sys, numpy as np, jax, jilc
+jilc.use_host_devices(2)
+jax.config.update("jax_enable_x64", True)
+from tests.test_hlo import _iteration_text
+_iteration_text(int(sys.argv[1]), devices=int(sys.argv[2]))
+"""
+
+
+def _kernels(tmp_path: Path, B: int, devices: int) -> dict:
+    """{kernel name: object file} of the compiled iteration."""
+    dump = tmp_path / f"dump{B}"
+    env = {**os.environ, "XLA_FLAGS": f"--xla_dump_to={dump} --xla_dump_hlo_module_re=.*_iteration.*"}
+    root = Path(__file__).resolve().parent.parent
+    subprocess.run([sys.executable, "-c", COMPILE, str(B), str(devices)], env=env, cwd=root, check=True,
+                   capture_output=True, timeout=600)
+    files = dump.glob("*.obj-file.*_module.o")
+    return {re.sub(r"_kernel_module\.o$|_computation_kernel_module\.o$", "", f.name.split("obj-file.")[1]): f
+            for f in files}
+
+
+def _loops(obj: Path) -> list:
+    """The instructions (mnemonic, operands) of each loop of an object file: from the
+    target of every backward jump to the jump."""
+    out = subprocess.run(["objdump", "-d", "--no-show-raw-insn", str(obj)], capture_output=True, text=True,
+                         check=True).stdout
+    code = [(int(m.group(1), 16), m.group(2), m.group(3)) for m in
+            (re.match(r"\s*([0-9a-f]+):\s+(\S+)\s*(.*)", line) for line in out.splitlines()) if m]
+    at = {a: i for i, (a, _, _) in enumerate(code)}
+    loops = []
+    for i, (a, mnemonic, operands) in enumerate(code):
+        target = re.match(r"([0-9a-f]+) <", operands)
+        if mnemonic.startswith("j") and target and int(target.group(1), 16) < a:
+            start = at.get(int(target.group(1), 16))
+            if start is not None:
+                loops.append([(m, ops) for _, m, ops in code[start:i + 1]])
+    return loops
+
+
+def mix(loop: list) -> collections.Counter:
+    """Instruction classes of a loop: float64 arithmetic by register width (fma-ymm:
+    a packed 4-wide FMA; *-sd: scalar) and the rest."""
+    c = collections.Counter(total=len(loop))
+    for mnemonic, operands in loop:
+        if re.fullmatch(r"vf(n?m(add|sub)\d+)(pd|sd)", mnemonic):
+            kind = "fma"
+        elif re.fullmatch(r"v(mul|add|sub|div|sqrt)(pd|sd)", mnemonic):
+            kind = "arith"
+        else:
+            c["other"] += 1
+            continue
+        width = "sd" if mnemonic.endswith("sd") else ("ymm" if "ymm" in operands else "xmm")
+        c[f"{kind}-{width}"] += 1
+    return c
+
+
+def test_the_stage_kernels_of_a_large_batch_are_vector_code_of_which_half_is_arithmetic(tmp_path):
+    """Batch 1024 (2 devices): 4 kernels (the RK4 stages) have a loop of at least 50
+    FMA on ymm registers (4 runs per instruction), and all their arithmetic is there
+    (the time-only signals' kernel is scalar, one time per sample); in each, float arithmetic
+    is 45-65 % of the loop's 240-330 instructions, the rest loads and stores of its
+    inputs, outputs and spilled values, and the loop's own control."""
+    stages = {}
+    for name, obj in _kernels(tmp_path, 1024, 2).items():
+        for loop in _loops(obj):
+            c = mix(loop)
+            if c["fma-ymm"] >= 50:
+                stages[name] = c
+    assert len(stages) == 4, stages
+    for name, c in stages.items():
+        arithmetic = c["fma-ymm"] + c["arith-ymm"]
+        assert c["fma-sd"] + c["arith-sd"] + c["fma-xmm"] + c["arith-xmm"] == 0, (name, c)
+        assert 240 <= c["total"] <= 330, (name, c)
+        assert 0.45 <= arithmetic / c["total"] <= 0.65, (name, c)
+
+
+def test_a_small_batchs_one_kernel_trial_loop_is_scalar_code(tmp_path):
+    """3 runs on one device, the trial loop compiled into one kernel (engine/runtime.py):
+    its arithmetic is scalar (vmulsd, vfmadd...sd), one run at a time, with a
+    small fraction on vector registers."""
+    kernels = _kernels(tmp_path, 3, 1)
+    counts = collections.Counter()
+    for name, obj in kernels.items():
+        if "call" in name:
+            for loop in _loops(obj):
+                counts += mix(loop)
+    scalar = counts["fma-sd"] + counts["arith-sd"]
+    vector = counts["fma-ymm"] + counts["arith-ymm"] + counts["fma-xmm"] + counts["arith-xmm"]
+    assert scalar >= 500 and vector <= 0.25 * scalar, counts
