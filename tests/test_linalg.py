@@ -39,11 +39,19 @@ def test_sincos_float32():
     assert np.max(np.abs(np.asarray(s, np.float64) - np.sin(ref))) <= 5 * ulp
 
 
-def test_sincos_of_time_is_sincos_with_the_exact_derivatives():
+def test_sincos_of_time_is_sincos_for_a_scalar_and_xlas_for_an_array_with_exact_derivatives():
     t = np.random.default_rng(2).uniform(-20.0, 20.0, 10_000)
+    one = jax.jit(jax.vmap(lambda x: la.sincos_of_time(x.reshape(()))))  # a scalar per call inside
+    for got in (one(jnp.asarray(t)), jax.jit(la.sincos_of_time)(jnp.asarray(t))):
+        np.testing.assert_allclose(np.asarray(got[0]), np.cos(t), rtol=0, atol=2.3e-16)
+        np.testing.assert_allclose(np.asarray(got[1]), np.sin(t), rtol=0, atol=2.3e-16)
+    scalar = jax.jit(la.sincos_of_time).lower(jnp.float64(1.0)).as_text()
+    vector = jax.jit(la.sincos_of_time).lower(jnp.ones(32)).as_text()
+    assert "sine" not in scalar and "cosine" not in scalar
+    assert "sine" in vector and "cosine" in vector
     (c, s), (dc, ds) = jax.jvp(la.sincos_of_time, (jnp.asarray(t),), (jnp.ones_like(t),))
-    c0, s0 = la.sincos(t)
-    assert np.array_equal(np.asarray(c), np.asarray(c0)) and np.array_equal(np.asarray(s), np.asarray(s0))
+    np.testing.assert_allclose(np.asarray(c), np.cos(t), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(np.asarray(s), np.sin(t), rtol=0, atol=2.3e-16)
     np.testing.assert_allclose(np.asarray(dc), -np.sin(t), rtol=0, atol=2.3e-16)
     np.testing.assert_allclose(np.asarray(ds), np.cos(t), rtol=0, atol=2.3e-16)
     # second order (an output disturbance's eta''): -cos, -sin

@@ -342,12 +342,15 @@ def sincos(x):
 
 @jax.custom_jvp
 def sincos_of_time(t):
-    """:func:`sincos` for the signals of time (references, disturbances), with the exact
+    """(cos t, sin t) for the signals of time (references, disturbances), with the exact
     derivatives (d cos = -sin dt, d sin = cos dt: an output disturbance's eta' and eta''
-    come from forward mode). For a scalar t the engine evaluates once per stage time,
-    XLA's CPU backend calls libm's sincos; this is inline arithmetic (README, "Where the
-    time goes")."""
-    return sincos(t)
+    come from forward mode). For a scalar t (one stage time of a trial) XLA's CPU
+    backend calls libm's sincos, so a scalar takes :func:`sincos`'s inline polynomials;
+    for an array (a pipelined step's trials, each at its own time) XLA's own vectorised
+    sin and cos are faster than they are (README, "Where the time goes")."""
+    if jnp.ndim(t) == 0:
+        return sincos(t)
+    return jnp.cos(t), jnp.sin(t)
 
 
 @sincos_of_time.defjvp
