@@ -23,8 +23,6 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from . import _linalg as la
-
 __all__ = ["Sines", "SinesDisturbance", "Waypoints", "sines", "waypoints", "load_waypoints_csv",
            "PAPER_SINES", "PAPER_WAYPOINTS", "PAPER_ETA3_SINES"]
 
@@ -81,7 +79,7 @@ class Sines:
         t = _const(xp, t, t) if xp is np else t
         a, w, phi, o = (_const(xp, x, t) for x in (self.amplitudes, self.frequencies, self.phases, self.offsets))
         arg = t[..., None, None] * w + phi  # S + (n, m)
-        c, s = (np.cos(arg), np.sin(arg)) if xp is np else la.sincos_of_time(arg)
+        s, c = xp.sin(arg), xp.cos(arg)
         return (o + xp.sum(a * s, axis=-1), xp.sum(a * w * c, axis=-1), -xp.sum(a * w * w * s, axis=-1))
 
     def __call__(self, t) -> tuple:
