@@ -27,11 +27,15 @@ _iteration_text(int(sys.argv[1]), devices=int(sys.argv[2]))
 def _kernels(tmp_path: Path, B: int, devices: int) -> dict:
     """{kernel name: object file} of the compiled iteration."""
     dump = tmp_path / f"dump{B}"
-    env = {**os.environ, "XLA_FLAGS": f"--xla_dump_to={dump} --xla_dump_hlo_module_re=.*_iteration.*"}
+    # compiled here, not loaded from the suite's persistent cache (which dumps nothing)
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(XLA_FLAGS=f"--xla_dump_to={dump} --xla_dump_hlo_module_re=.*_iteration.*",
+               JAX_ENABLE_COMPILATION_CACHE="false")
     root = Path(__file__).resolve().parent.parent
     subprocess.run([sys.executable, "-c", COMPILE, str(B), str(devices)], env=env, cwd=root, check=True,
                    capture_output=True, timeout=600)
-    files = dump.glob("*.obj-file.*_module.o")
+    files = list(dump.glob("*.obj-file.*_module.o"))
+    assert files, f"no object files dumped in {dump}"
     return {re.sub(r"_kernel_module\.o$|_computation_kernel_module\.o$", "", f.name.split("obj-file.")[1]): f
             for f in files}
 
