@@ -17,7 +17,6 @@ from typing import Callable, NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import PartitionSpec
 
 from ..model.reference import desired as paper_desired
 from ..model.reference import disturbance as paper_disturbance
@@ -25,7 +24,7 @@ from ..model.robot import Robot
 from .batch import SMALL_BATCH, Params, Static, check_positive_int, pad_samples, prepare
 from .gains import Gains
 from .memory import records_every_trial
-from .parallel import Placement, choose_devices
+from .parallel import Placement, choose_devices, runs_last
 from .pipeline import pipelined_iterations
 from .result import IlcResult
 from .subbatch import plan_run, run_subbatches
@@ -50,10 +49,8 @@ def _one_iteration(st: Static, p: Params, u, active, last, record, learn, q_base
 
 
 def _runs_last(tree):
-    """The partition of every array of ``tree`` over the mesh axis "b": its last axis
-    (the batch) sharded, scalars replicated."""
-    return jax.tree_util.tree_map(lambda x: PartitionSpec(*([None] * (jnp.ndim(x) - 1)), "b")
-                                  if jnp.ndim(x) else PartitionSpec(), tree)
+    """:func:`jilc.engine.parallel.runs_last` of every array of ``tree``."""
+    return jax.tree_util.tree_map(lambda x: runs_last(jnp.ndim(x)), tree)
 
 
 @functools.partial(jax.jit, static_argnames=("st", "record", "learn", "mesh"), donate_argnames=("u", "q_base"))

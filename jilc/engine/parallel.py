@@ -33,7 +33,7 @@ from .batch import SMALL_BATCH
 from .runtime import HOIST_BYTES, set_small_loop_bytes
 
 __all__ = ["SHARD_BATCH", "HOST_DEVICES_ENV", "host_device_count", "set_host_devices", "use_host_devices",
-           "choose_devices", "Placement"]
+           "choose_devices", "runs_last", "Placement"]
 
 # Batches of SMALL_BATCH runs or fewer run on one device, as P pipelined trials per call
 # (engine/loop.py: pipeline_width); larger ones are sharded. Measured on the EPYC with
@@ -116,6 +116,12 @@ def choose_devices(batch: int, devices: int | None = None) -> int:
     return int(devices)
 
 
+def runs_last(ndim: int) -> PartitionSpec:
+    """The partition of an array of ``ndim`` axes over the mesh axis "b": its last axis
+    (the batch) sharded, a scalar replicated."""
+    return PartitionSpec(*([None] * (ndim - 1) + ["b"])) if ndim else PartitionSpec()
+
+
 class Placement:
     """Pads the batch axis to a multiple of the device count and shards it."""
 
@@ -126,8 +132,7 @@ class Placement:
         self.mesh = Mesh(np.asarray(jax.devices()[:devices]), ("b",)) if devices > 1 else None
 
     def _sharding(self, ndim: int):
-        spec = PartitionSpec(*([None] * (ndim - 1) + ["b"])) if ndim else PartitionSpec()
-        return NamedSharding(self.mesh, spec)
+        return NamedSharding(self.mesh, runs_last(ndim))
 
     def put(self, x, fill=None):
         """Pad the last axis (with ``fill``, or copies of the last run) and place it.
