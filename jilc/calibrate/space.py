@@ -20,7 +20,7 @@ from ..engine.batch import PLACEMENTS, default_bounds
 from ..model.robot import paper_robot, stack_robots
 from ..model.variants import rho_on_grid, scale_to_rho, with_link_errors
 
-__all__ = ["Range", "Space", "Variants", "draw", "perturb", "models", "UNKNOWNS"]
+__all__ = ["Range", "Space", "Variants", "draw", "discrete", "perturb", "models", "UNKNOWNS", "ERRORS"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,7 +40,14 @@ class Range:
         if self.log and self.low <= 0:
             raise ValueError(f"{key}: a log range needs low > 0, got [{self.low}, {self.high}]")
 
+    @property
+    def fixed(self) -> bool:
+        """True for a range of one value (a given, not an unknown)."""
+        return self.low == self.high
+
     def sample(self, rng: np.random.Generator, shape) -> np.ndarray:
+        if self.fixed:
+            return np.full(shape, float(self.low))
         if self.log:
             return np.exp(rng.uniform(math.log(self.low), math.log(self.high), shape))
         return rng.uniform(self.low, self.high, shape)
@@ -59,9 +66,11 @@ class Space:
     inertia_error: Range = Range(0.3, 3.0, log=True)  # estimate's inertia factor, per link
     co_margin: Range = Range(0.1, 0.5)  # [rad] Q_max = max_t |q_d| + margin
     placements: tuple = PLACEMENTS  # where the disturbance enters
-    scale: Range = Range(0.5, 1.5)  # disturbance scale (torque and acceleration)
-    output_scale: Range = Range(0.005, 0.1, log=True)  # disturbance scale as an output offset [rad]
+    scale: Range = Range(1.0, 1.0)  # disturbance scale (torque and acceleration): (3.7) as given
+    output_scale: Range = Range(1.0, 1.0)  # disturbance scale as an output offset: (3.7) as given
     target_rho: float | None = 0.9282  # estimates scaled to this rho (None: as drawn)
+    errors: str = "per_link"  # which links the estimate's errors touch (ERRORS)
+    inertia_with_mass: bool = False  # each link's inertia factor is its mass factor (a density error)
 
     def check(self) -> None:
         for f in ("radius", "mass_error", "com_error", "inertia_error", "co_margin", "scale", "output_scale"):
@@ -69,9 +78,15 @@ class Space:
         if not self.placements or any(p not in PLACEMENTS for p in self.placements):
             raise ValueError(f"calibration.space.placements: expected a non-empty list of {list(PLACEMENTS)}, "
                              f"got {list(self.placements)}")
+        if self.errors not in ERRORS:
+            raise ValueError(f"calibration.space.errors: expected one of {list(ERRORS)}, got {self.errors!r}")
         if self.target_rho is not None and not 0.0 < self.target_rho < 1.0:
             raise ValueError(f"calibration.space.target_rho: must be in (0, 1) or null, got {self.target_rho!r}")
 
+
+# How the estimate's per-link errors are drawn: one factor for every link, one drawn
+# link with errors (the others exact), or each link its own factors.
+ERRORS = ("uniform", "one_link", "per_link")
 
 # The columns of a variant (per link: one column per joint).
 UNKNOWNS = ("radius", "mass_error", "com_error", "inertia_error", "co_margin", "placement", "scale")
@@ -101,10 +116,31 @@ def _scale(space: Space, rng, placement) -> np.ndarray:
     return np.where(placement == PLACEMENTS.index("output"), space.output_scale.sample(rng, placement.shape), out)
 
 
+def _tie(space: Space, v: Variants, exact=None) -> Variants:
+    """``v`` with the space's ties applied: ``exact`` (V, n) bool marks links without
+    errors (factors 1); ``uniform`` copies link 1's factors to every link;
+    ``inertia_with_mass`` sets the inertia factors to the mass factors."""
+    m, c, i = v.mass_error, v.com_error, v.inertia_error
+    if space.errors == "uniform":
+        m, c, i = (np.repeat(x[:, :1], x.shape[1], axis=1) for x in (m, c, i))
+    if exact is not None:
+        m, c, i = (np.where(exact, 1.0, x) for x in (m, c, i))
+    if space.inertia_with_mass:
+        i = m
+    return v._replace(mass_error=m, com_error=c, inertia_error=i)
+
+
+def _exact_links(space: Space, rng, count: int, n: int):
+    """(count, n) bool: the links without errors (``one_link``: all but one drawn link)."""
+    if space.errors != "one_link":
+        return None
+    return np.arange(n)[None, :] != rng.integers(0, n, count)[:, None]
+
+
 def draw(space: Space, count: int, rng: np.random.Generator, n: int = 3) -> Variants:
     """``count`` variants drawn uniformly (log-uniformly for log ranges) from ``space``."""
     placement = rng.choice([PLACEMENTS.index(p) for p in space.placements], size=count)
-    return Variants(
+    v = Variants(
         radius=space.radius.sample(rng, count),
         mass_error=space.mass_error.sample(rng, (count, n)),
         com_error=space.com_error.sample(rng, (count, n)),
@@ -113,6 +149,32 @@ def draw(space: Space, count: int, rng: np.random.Generator, n: int = 3) -> Vari
         placement=placement,
         scale=_scale(space, rng, placement),
     )
+    return _tie(space, v, _exact_links(space, rng, count, n))
+
+
+def discrete(space: Space, n: int = 3) -> Variants:
+    """Every variant of a space whose only unknowns are discrete: the placement and, after
+    the scaling to the target rho, the link with errors (``one_link``) and whether its
+    factors lie above or below 1. Fixed ranges give their value; a free mass range its
+    ends (the other ranges must be fixed)."""
+    free = [f for f in ("radius", "com_error", "inertia_error", "co_margin", "scale", "output_scale")
+            if not getattr(space, f).fixed and not (f == "inertia_error" and space.inertia_with_mass)]
+    if free:
+        raise ValueError(f"calibration.space.{free[0]}: a discrete family needs it fixed, got {getattr(space, free[0])}")
+    links = range(n) if space.errors == "one_link" else [None]
+    rows = [(p, link, m) for p in space.placements for link in links
+            for m in (space.mass_error.low, space.mass_error.high)]
+    V = len(rows)
+    placement = np.asarray([PLACEMENTS.index(p) for p, _, _ in rows])
+    exact = None if space.errors != "one_link" else np.arange(n)[None, :] != np.asarray([r[1] for r in rows])[:, None]
+    full = lambda r: np.full((V, n), float(r.low))
+    v = Variants(radius=np.full(V, float(space.radius.low)),
+                 mass_error=np.repeat(np.asarray([m for _, _, m in rows], float)[:, None], n, axis=1),
+                 com_error=full(space.com_error), inertia_error=full(space.inertia_error),
+                 co_margin=np.full(V, float(space.co_margin.low)), placement=placement,
+                 scale=np.where(placement == PLACEMENTS.index("output"), float(space.output_scale.low),
+                                float(space.scale.low)))
+    return _tie(space, v, exact)
 
 
 def perturb(space: Space, around: Variants, per: int, spread: float, rng: np.random.Generator) -> Variants:
@@ -124,7 +186,7 @@ def perturb(space: Space, around: Variants, per: int, spread: float, rng: np.ran
     def step(x, shape):
         return x * np.exp(spread * rng.standard_normal(shape))
 
-    return Variants(
+    stepped = Variants(
         radius=space.radius.clip(step(base.radius, V)),
         mass_error=space.mass_error.clip(step(base.mass_error, (V, n))),
         com_error=space.com_error.clip(step(base.com_error, (V, n))),
@@ -134,6 +196,8 @@ def perturb(space: Space, around: Variants, per: int, spread: float, rng: np.ran
         scale=np.where(base.placement == PLACEMENTS.index("output"), space.output_scale.clip(step(base.scale, V)),
                        space.scale.clip(step(base.scale, V))),
     )
+    exact = (base.mass_error == 1.0) & (base.com_error == 1.0) if space.errors == "one_link" else None
+    return _tie(space, stepped, exact)
 
 
 class Models(NamedTuple):

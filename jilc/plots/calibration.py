@@ -7,7 +7,7 @@ import numpy as np
 
 from ._common import _new_figure, _save
 
-__all__ = ["plot_score_distribution", "plot_sensitivity"]
+__all__ = ["plot_score_distribution", "plot_sensitivity", "plot_counts", "plot_pairs", "plot_ladder"]
 
 RUN_LABELS = ("BEA 1", "CO 1", "BEA 2", "CO 2", "BEA 3", "CO 3")
 
@@ -57,4 +57,128 @@ def plot_sensitivity(c, path, columns=None):
         ax.set_ylabel("iterations (median)")
     fig.axes[0].legend(fontsize=7, ncol=2)
     fig.suptitle("Sensitivity of the iteration counts to each unknown (dashed: the paper's)")
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- the ladder
+
+LOG_COLUMNS = ("radius", "mass_1", "mass_2", "mass_3", "com_1", "com_2", "com_3", "inertia_1", "inertia_2",
+               "inertia_3")  # factors and the radius: log axes
+LINEAR_COLUMNS = ("co_margin", "scale")
+GOAL = 2  # the band around the paper's counts
+
+
+def _free_columns(screen: dict) -> list:
+    """The unknowns that vary among a family's variants (fixed ones get no panel)."""
+    return [k for k in LOG_COLUMNS + LINEAR_COLUMNS
+            if k in screen and np.ptp(np.asarray(screen[k], float)) > 1e-9 * max(1.0, np.abs(screen[k]).max())]
+
+
+def _bands(x, y, log: bool, bins: int = 10):
+    """Bin centres and the 10/50/90 % quantiles of y in quantile bins of x."""
+    edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
+    which = np.clip(np.digitize(x, edges[1:-1]), 0, edges.size - 2)
+    mid = np.sqrt(edges[1:] * edges[:-1]) if log else 0.5 * (edges[1:] + edges[:-1])
+    q = np.array([np.quantile(y[which == b], (0.1, 0.5, 0.9)) if np.any(which == b) else (np.nan,) * 3
+                  for b in range(mid.size)])
+    return mid, q
+
+
+def plot_counts(screens: dict, path, family: str, paper=(19, 13, 20, 16, 13, 9)):
+    """The six iteration counts of one family's screen against each free unknown: the
+    variants as points, the 10-90 % quantile band and median per quantile bin of the
+    unknown, the paper's count (line) and its +-2 band; factors and radius on log axes."""
+    s = screens[family]
+    ok = np.asarray(s["reached"], bool)
+    its = np.asarray(s["iterations"], float)[ok]
+    cols = _free_columns({k: np.asarray(v)[ok] if k in LOG_COLUMNS + LINEAR_COLUMNS else v for k, v in s.items()})
+    rows = max(len(cols), 1)
+    fig = _new_figure(2.3 * 6, 1.9 * rows)
+    for r, name in enumerate(cols):
+        x = np.asarray(s[name], float)[ok]
+        log = name in LOG_COLUMNS
+        for k in range(6):
+            ax = fig.add_subplot(rows, 6, r * 6 + k + 1)
+            y = its[:, k]
+            ax.axhspan(paper[k] - GOAL, paper[k] + GOAL, color="tab:green", alpha=0.15, lw=0)
+            ax.axhline(paper[k], color="tab:green", lw=0.8)
+            ax.scatter(x, y, s=3, alpha=0.35, color="k", lw=0)
+            if x.size >= 20:
+                mid, q = _bands(x, y, log)
+                ax.fill_between(mid, q[:, 0], q[:, 2], color="tab:blue", alpha=0.25, lw=0)
+                ax.plot(mid, q[:, 1], color="tab:blue", lw=1)
+            if log:
+                ax.set_xscale("log")
+            ax.set_ylim(0, min(float(its.max()) + 2, 42))
+            ax.tick_params(labelsize=6)
+            if r == 0:
+                ax.set_title(RUN_LABELS[k], fontsize=8)
+            if k == 0:
+                ax.set_ylabel(name, fontsize=8)
+    fig.suptitle(f"{family}: iterations against each free unknown ({int(ok.sum())} variants; green: the paper's "
+                 f"count +-{GOAL}; blue: 10-90 % band and median)", fontsize=9)
+    return _save(fig, path)
+
+
+def plot_pairs(screens: dict, path, families=None):
+    """Pairwise scatter of the free unknowns of each family's variants that meet the
+    goal at the screen's step (counts within +-2, claims 1-6), over all its variants
+    (grey): how well the data pin the unknowns. One block per family with any such variant."""
+    families = families or [f for f, s in screens.items() if _goal(s).any() and len(_free_columns(s)) >= 2]
+    if not families:
+        families = [max(screens, key=lambda f: len(_free_columns(screens[f])))]
+    name = families[-1]
+    s = screens[name]
+    cols = _free_columns(s)
+    m = len(cols)
+    fig = _new_figure(1.6 * m + 1, 1.6 * m + 1)
+    goal = _goal(s)
+    near = (np.asarray(s["distance"]) <= np.quantile(s["distance"], 0.05)) & ~goal
+    for i, a in enumerate(cols):
+        for j, b in enumerate(cols[:i]):
+            ax = fig.add_subplot(m, m, i * m + j + 1)
+            x, y = np.asarray(s[b], float), np.asarray(s[a], float)
+            ax.scatter(x, y, s=2, color="0.8", lw=0)
+            ax.scatter(x[near], y[near], s=4, color="tab:blue", lw=0)
+            ax.scatter(x[goal], y[goal], s=8, color="tab:red", lw=0)
+            if b in LOG_COLUMNS:
+                ax.set_xscale("log")
+            if a in LOG_COLUMNS:
+                ax.set_yscale("log")
+            ax.tick_params(labelsize=5)
+            if j == 0:
+                ax.set_ylabel(a, fontsize=7)
+            if i == m - 1:
+                ax.set_xlabel(b, fontsize=7)
+    fig.suptitle(f"{name}: the unknowns of the {int(goal.sum())} variants that meet the goal at the screen's step "
+                 f"(red), the best 5 % by distance (blue), all {len(goal)} (grey)", fontsize=9)
+    return _save(fig, path)
+
+
+def _goal(s: dict, paper=(19, 13, 20, 16, 13, 9)) -> np.ndarray:
+    its = np.asarray(s["iterations"])
+    return (np.asarray(s["reached"], bool) & (np.abs(its - np.asarray(paper)).max(axis=-1) <= GOAL)
+            & np.asarray(s["claims"], bool).all(axis=-1))
+
+
+def plot_ladder(summary: dict, path):
+    """Per family (free unknowns on x): the best variant's distance at the screen's step
+    and at the fine step, and the claims it holds at the fine step."""
+    fams = summary["families"]
+    fig = _new_figure(8.0, 4.0)
+    ax = fig.add_subplot(1, 1, 1)
+    x = np.arange(len(fams))
+    coarse = [f["best"]["coarse"]["distance"] for f in fams]
+    fine = [f["best"]["fine"]["distance"] for f in fams]
+    ax.plot(x, coarse, "o", color="tab:blue", label="distance at the screen's step")
+    ax.plot(x, fine, "s", color="tab:red", label="distance at the fine step")
+    for k, f in enumerate(fams):
+        held = sum(bool(v) for v in f["best"]["fine"]["claims"].values())
+        ax.annotate(f"{held}/7", (x[k], fine[k]), textcoords="offset points", xytext=(6, 4), fontsize=8)
+    ax.set_xticks(x)
+    ax.set_xticklabels([f"{f['name']}\n({f['free']} free)" for f in fams], fontsize=7)
+    ax.set_ylabel("sum |iterations - paper's| of the best")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    ax.set_title("The parsimony ladder (labels: claims held at the fine step)", fontsize=9)
     return _save(fig, path)

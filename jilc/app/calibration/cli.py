@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 
 from ..cli import hydra_app, tool_task
+from ...calibrate.families import family
 from .job import STATE, run_calibration
 
 __all__ = ["main", "cli"]
@@ -18,6 +19,18 @@ __all__ = ["main", "cli"]
 def _calibrate(plain: dict, outdir) -> None:
     from . import schema  # noqa: F401  (registers the structured config)
 
+    if plain["ladder"]["enabled"]:
+        from .ladder import run_ladder
+
+        for name in plain["ladder"]["families"]:
+            try:
+                family(name)
+            except ValueError as err:
+                raise ValueError(f"ladder.{err}") from None
+        if plain["ladder"]["rerank"] < 1:
+            raise ValueError(f"ladder.rerank: must be an integer >= 1, got {plain['ladder']['rerank']!r}")
+        run_ladder(plain, outdir)
+        return
     run_calibration(plain, outdir, json.dumps(plain["calibration"], sort_keys=True))
 
 

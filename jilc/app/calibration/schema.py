@@ -9,6 +9,7 @@ from typing import List, Optional
 
 from hydra.core.config_store import ConfigStore
 
+from ...calibrate.families import FAMILIES, RELAXATIONS
 from ...calibrate.run import Settings
 from ...calibrate.space import Range, Space
 
@@ -65,8 +66,21 @@ class CalibrationConf:
 
 
 @dataclass
+class LadderConf:
+    """The parsimony ladder (jilc.calibrate.families; docs/calibration.md)."""
+
+    enabled: bool = False  # climb the ladder instead of one search
+    families: List[str] = field(default_factory=lambda: [f.name for f in FAMILIES + RELAXATIONS])
+    rerank: int = 2  # the screen's best of each family re-run at fine_dt
+    rerank_simple: int = 1  # ... of a discrete family or a relaxation
+    samples_per_free: int = 32  # a family's first stage draws min(samples, this x its free unknowns)
+    figure_family: Optional[str] = None  # the family of the counts figure (null: the last)
+
+
+@dataclass
 class CalibrationConfig:
     calibration: CalibrationConf = field(default_factory=CalibrationConf)
+    ladder: LadderConf = field(default_factory=LadderConf)
     top: int = 10  # rows of the best-variants table
     figures: bool = True
     progress: bool = True

@@ -1,0 +1,204 @@
+"""The parsimony ladder into a directory (``python -m jilc.calibrate ladder.enabled=true``).
+
+Files (each written atomically):
+
+* ``calibration_ladder.json``: the provenance (seed, settings, each family's space,
+  the code's commit), the wall time and variants per second, and per family its
+  screen's goal statistics, its re-ranked variants with their counts at both steps,
+  and its best with the held-out checks; the chosen default and why;
+* ``calibration_screen.json``: every screened variant's unknowns, counts, claims and
+  distance, per family (what the figures read);
+* ``calibration_counts.png``, ``calibration_pairs.png``, ``calibration_ladder.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ...calibrate.families import family
+from ...calibrate.ladder import Climb, choose_default, climb_family, log_error_ratio, meets_goal, with_fine_off
+from ...calibrate.score import CLAIM_NAMES, PAPER_ITERATIONS, PAPER_RUNS, PAPER_SET1_FINAL, SCORED, within_goal
+from ...calibrate.space import Space
+from ...engine.batch import PLACEMENTS
+from ...results.atomic import atomic_write_text, staged_files
+from .job import FACTORS, space_and_settings
+
+__all__ = ["run_ladder", "UNKNOWN_COLUMNS", "variant_row"]
+
+# The columns of a variant in the result files: the unknowns as the model uses them
+# (the estimate's final factors, after the scaling to rho).
+UNKNOWN_COLUMNS = ("radius", "mass_1", "mass_2", "mass_3", "com_1", "com_2", "com_3", "inertia_1", "inertia_2",
+                   "inertia_3", "co_margin", "scale")
+
+
+def _git(*args) -> str:
+    try:
+        return subprocess.run(["git", *args], capture_output=True, text=True, timeout=30,
+                              cwd=Path(__file__).resolve().parent).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def provenance() -> dict:
+    """The code's commit and whether the work tree differed from it."""
+    return dict(commit=_git("rev-parse", "HEAD"), dirty=bool(_git("status", "--porcelain", "--", "jilc")))
+
+
+def _space_dict(space: Space) -> dict:
+    out = {}
+    for k, v in vars(space).items():
+        out[k] = dict(low=v.low, high=v.high, log=v.log) if hasattr(v, "low") else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def _unknowns(c: Climb, idx) -> dict:
+    """Columns of UNKNOWN_COLUMNS (+ placement) for the screen's variants ``idx``."""
+    v, f = c.screen.variants.take(idx), c.screen.factors[idx]
+    cols = dict(radius=v.radius)
+    for r, name in enumerate(("mass", "com", "inertia")):
+        for j in range(f.shape[2]):
+            cols[f"{name}_{j + 1}"] = f[:, r, j]
+    cols.update(co_margin=v.co_margin, scale=v.scale)
+    cols["placement"] = np.asarray([PLACEMENTS[i] for i in v.placement])
+    return cols
+
+
+def _round(x, digits: int = 6):
+    if isinstance(x, (float, np.floating)):
+        return float(f"{float(x):.{digits}g}")
+    return x
+
+
+def variant_row(c: Climb, i: int) -> dict:
+    """The unknowns of screen variant ``i`` as plain values."""
+    return {k: (str(v[0]) if k == "placement" else _round(v[0])) for k, v in _unknowns(c, [i]).items()}
+
+
+def overrides(row: dict) -> list:
+    """The main job's config overrides that run a variant row (``python -m jilc ...``)."""
+    lst = lambda name: "[" + ",".join(f"{row[f'{name}_{j}']:.6g}" for j in (1, 2, 3)) + "]"
+    return [f"robot.radius={row['radius']:.6g}", f"estimate.radius={row['radius']:.6g}",
+            f"estimate.mass_scale={lst('mass')}", f"estimate.com_scale={lst('com')}",
+            f"estimate.inertia_scale={lst('inertia')}", f"ilc.co_margin={row['co_margin']:.6g}",
+            f"disturbance.placement={row['placement']}", f"disturbance.scale={row['scale']:.6g}"]
+
+
+def _counts(s, k: int, off=None) -> dict:
+    out = dict(iterations=s.iterations[k].tolist(), cut_trials=s.cut_trials[k].tolist(),
+               bea_main_joint=(s.main_joint[k] + 1).tolist(), distance=int(s.distance[k]),
+               score=float(s.score[k]), claims=dict(zip(CLAIM_NAMES, s.claims[k].tolist())))
+    if off is not None:
+        out["iterations_disturbance_off"] = off.iterations[0].tolist()
+        out["cut_trials_disturbance_off"] = off.cut_trials[0].tolist()
+    else:
+        out["claims"][CLAIM_NAMES[-1]] = None  # not evaluated
+    return out
+
+
+def family_record(c: Climb, offs) -> dict:
+    """One family's entry of ``calibration_ladder.json``."""
+    fam, s = c.family, c.screen.scores
+    goal = within_goal(s) & c.screen.reached
+    cols = _unknowns(c, np.flatnonzero(goal))
+    ranges = {k: ([_round(v.min()), _round(v.max())] if k != "placement" else sorted(set(v.tolist())))
+              for k, v in cols.items()} if goal.any() else {}
+    best = int(c.fine_index[0])
+    row = variant_row(c, best)
+    reranked = []
+    for r, i in enumerate(c.fine_index):
+        reranked.append(dict(fine_rank=r, screen_rank=int(np.flatnonzero(c.order == i)[0]), **variant_row(c, int(i)),
+                             coarse=_counts(s, int(i)), fine=_counts(c.fine, r)))
+    ratio = log_error_ratio(c.final_error)
+    return dict(
+        name=fam.name, free=fam.free, relaxation=fam.relaxation, space=_space_dict(fam.space),
+        screened=int(len(c.screen.rho)), reached_rho=int(c.screen.reached.sum()), seconds=c.seconds,
+        screen_best_distance=int(s.distance[c.order[0]]),
+        goal_at_dt=dict(count=int(goal.sum()), claims=f"1-{SCORED}", ranges=ranges),
+        reranked=reranked,
+        best=dict(**row, overrides=overrides(row), coarse=_counts(c.coarse_off, 0, offs[0]),
+                  fine=_counts(c.fine_off, 0, offs[1]), meets_goal_fine=bool(meets_goal(c.fine_off)[0]),
+                  meets_goal_coarse=bool(meets_goal(c.coarse_off)[0]),
+                  set1_final_error=np.asarray(c.final_error).tolist(),
+                  set1_final_log10_ratio=[[_round(x, 3) for x in r] for r in ratio.tolist()]),
+    )
+
+
+def screen_record(c: Climb) -> dict:
+    """Every screened variant of one family (best first at dt), for the figures."""
+    o = c.order
+    cols = {k: ([str(x) for x in v] if k == "placement" else [_round(x) for x in v.tolist()])
+            for k, v in _unknowns(c, o).items()}
+    s = c.screen.scores
+    return dict(**cols, reached=c.screen.reached[o].tolist(), iterations=s.iterations[o].tolist(),
+                claims=s.claims[o, :SCORED].tolist(), distance=s.distance[o].tolist())
+
+
+def _progress(name: str, stream=sys.stderr):
+    def show(stage, done, total):
+        stream.write(f"\r{name}: stage {stage}: {done}/{total} variants   ")
+        if done == total:
+            stream.write("\n")
+        stream.flush()
+    return show
+
+
+def run_ladder(cfg: dict, outdir) -> dict:
+    """Climb the ladder of ``cfg["ladder"]["families"]`` with the ``calibration`` settings."""
+    from ...plots.calibration import plot_counts, plot_ladder, plot_pairs
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    _, settings = space_and_settings(cfg["calibration"])
+    lad = cfg["ladder"]
+    fams = [family(n) for n in lad["families"]]
+    t0 = time.perf_counter()
+    climbs, records, screens, offs_of = [], [], {}, []
+    for fam in fams:
+        simple = fam.discrete or fam.relaxation
+        fam_settings = dataclasses.replace(settings, samples=min(settings.samples, lad["samples_per_free"] * max(fam.free, 1)))
+        c, offs = climb_family(fam, fam_settings, int(lad["rerank_simple"] if simple else lad["rerank"]),
+                               progress=_progress(fam.name) if cfg.get("progress", True) else None)
+        climbs.append(c)
+        offs_of.append(offs)
+        records.append(family_record(c, offs))
+        screens[fam.name] = screen_record(c)
+        b = records[-1]["best"]
+        print(f"{fam.name:<20} free {fam.free:>2}  screened {records[-1]['screened']:>4}  "
+              f"best@dt {b['coarse']['iterations']} d={b['coarse']['distance']}  "
+              f"best@fine {b['fine']['iterations']} d={b['fine']['distance']} "
+              f"claims {''.join('x' if v else '.' for v in b['fine']['claims'].values())}", flush=True)
+    wall = time.perf_counter() - t0
+    k, reason = choose_default(climbs)
+    if offs_of[k][1] is None:  # claim 7 of the default at fine_dt
+        climbs[k], off = with_fine_off(climbs[k], settings)
+        offs_of[k] = (offs_of[k][0], off)
+        records[k] = family_record(climbs[k], offs_of[k])
+    screened = sum(r["screened"] for r in records)
+    summary = dict(
+        provenance=dict(**provenance(), seed=settings.seed, command=" ".join(["python -m jilc.calibrate", *sys.argv[1:]])),
+        settings=dict(cfg["calibration"], space=None), ladder={k: v for k, v in lad.items()},
+        paper=dict(runs=[f"{a}_{g}" for g, a in PAPER_RUNS], iterations=PAPER_ITERATIONS.tolist(),
+                   set1_final_error=PAPER_SET1_FINAL.tolist(), claims=list(CLAIM_NAMES)),
+        wall_seconds=wall, screened=screened,
+        screen_variants_per_s=screened / sum(r["seconds"]["screen"] for r in records),
+        fine_variants_per_s=sum(len(r["reranked"]) for r in records) / sum(r["seconds"]["rerank"] for r in records),
+        families=records, default=dict(family=records[k]["name"], reason=reason),
+    )
+    atomic_write_text(outdir / "calibration_ladder.json", json.dumps(summary, indent=1, default=str))
+    atomic_write_text(outdir / "calibration_screen.json", json.dumps(screens, separators=(",", ":")))
+    if cfg.get("figures", True):
+        with staged_files(outdir) as stage:
+            plot_counts(screens, stage / "calibration_counts.png", family=lad.get("figure_family") or fams[-1].name)
+            plot_pairs(screens, stage / "calibration_pairs.png")
+            plot_ladder(summary, stage / "calibration_ladder.png")
+    print(f"default: {reason}")
+    print(f"{screened} variants screened; ladder {wall:.0f} s; results in {outdir}")
+    return summary
+
