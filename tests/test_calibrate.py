@@ -10,8 +10,8 @@ import pytest
 
 import jilc
 from jilc.calibrate.run import Settings, calibrate, evaluate
-from jilc.calibrate.score import PAPER_ITERATIONS, score
-from jilc.calibrate.space import Range, Space, draw, models
+from jilc.calibrate.score import CLAIM_NAMES, PAPER_ITERATIONS, SCORED, disturbance_claim, score
+from jilc.calibrate.space import Range, Space, discrete, draw, models, perturb
 from jilc.engine.batch import PLACEMENTS
 
 K = 4  # trials in the hand-made histories
@@ -31,8 +31,13 @@ def test_the_papers_own_numbers_score_zero_and_hold_every_claim():
     its = PAPER_ITERATIONS[None]
     # set 1 BEA: 3 cuts by joint 3; set 2 BEA: 2 by joint 3; set 3 BEA: 2 by joint 2
     cut, joint = _hist([[2, 2, 2], [1], [2, 2], [1], [1, 1], []])
-    s = score(its, np.ones((1, 6), bool), cut, joint, max_iterations=100)
+    s = score(its, np.ones((1, 6), bool), cut, joint, max_iterations=100, iterations_off=its,
+              converged_off=np.ones((1, 6), bool))
     assert s.distance.tolist() == [0] and s.claims.all() and s.score.tolist() == [0.0]
+    assert s.claims.shape == (1, 7) == (1, len(CLAIM_NAMES))
+    # without the runs with the disturbance off, claim 7 reads False and the score is unchanged
+    s = score(its, np.ones((1, 6), bool), cut, joint, max_iterations=100)
+    assert s.claims[0].tolist() == [True] * 6 + [False] and s.score.tolist() == [0.0]
     assert s.main_joint.tolist() == [[2, 2, 1]] and s.cut_trials.tolist() == [[3, 1, 2, 1, 2, 0]]
 
 
@@ -41,20 +46,110 @@ def test_each_claim_fails_on_its_own_counter_example():
     ok = np.ones((1, 6), bool)
     base = [[2, 2, 2], [1], [2, 2], [1], [1, 1], []]
     cases = {
-        0: (its + np.array([0, 0, 0, 0, 0, 4]), ok, base),  # CO set 3 (13) not below BEA (13)
-        1: (its, np.array([[True] * 4 + [False, True]]), base),  # BEA set 3 does not converge
+        0: (its + np.array([0, 0, 0, 0, -4, 0]), ok, base),  # CO set 3 (9) not below BEA (9)
+        1: (its, np.array([[True, True, False, True, True, True]]), base),  # BEA set 2 does not converge (charged 20)
         2: (its, ok, [[2, 2], [1], [2, 2], [1], [1, 1], []]),  # set 2 BEA cuts (2) not below set 1's (2)
         3: (its - np.array([0, 0, 1, 0, 0, 0]), ok, base),  # BEA set 2 (19) not above set 1 (19)
         4: (its, ok, [[2, 2, 0], [1], [2, 2], [1], [1, 2], []]),  # set 3: joints 2 and 3 tie
+        5: (its + np.array([0, 0, 0, 0, 7, 0]), ok, base),  # BEA set 3 (20) not below set 1 (19)
     }
     for claim, (it, conv, cuts) in cases.items():
-        s = score(it[None] if it.ndim == 1 else it, conv, *_hist(cuts), max_iterations=100, penalty=5.0)
-        held = s.claims[0].tolist()
-        assert held == [k != claim for k in range(5)], (claim, held)
+        s = score(it[None] if it.ndim == 1 else it, conv, *_hist(cuts), max_iterations=20, penalty=5.0)
+        held = s.claims[0, :SCORED].tolist()
+        assert held == [k != claim for k in range(SCORED)], (claim, held)
         assert s.score[0] == s.distance[0] + 5.0
+    # claim 7 (held out): it never enters the score
+    off = its + np.array([0, 0, 0, 0, 0, 3])  # CO set 3: 12 against 9, beyond max(2, 1.8)
+    s = score(its[None], ok, *_hist(base), max_iterations=100, iterations_off=off[None], converged_off=ok)
+    assert s.claims[0].tolist() == [True] * 6 + [False] and s.score[0] == 0.0
     # a run that does not converge is charged max_iterations
     s = score(its[None], np.array([[True] * 4 + [False, True]]), *_hist(base), max_iterations=50)
     assert s.distance[0] == 50 - 13
+
+
+def test_claim_7_reads_each_count_within_max_2_or_20_percent():
+    on = np.array([[19, 13, 20, 16, 13, 9]])
+    assert disturbance_claim(on, on + np.array([2, -2, 4, 3, 2, -2])).tolist() == [True]  # 4 <= 0.2 x 20, 3 <= 3.2
+    assert disturbance_claim(on, on + np.array([0, 0, 5, 0, 0, 0])).tolist() == [False]  # 5 > 4
+    assert disturbance_claim(on, on + np.array([0, 0, 0, 0, 3, 0])).tolist() == [False]  # 3 > max(2, 2.6)
+    assert disturbance_claim(on, on + np.array([0, 0, 0, 0, 0, 3])).tolist() == [False]  # 3 > max(2, 1.8)
+
+
+def test_the_papers_givens_hold_in_every_family_but_the_relaxation():
+    from jilc.calibrate.families import FAMILIES, RELAXATIONS
+
+    for fam in FAMILIES:
+        sp = fam.space
+        sp.check()
+        assert sp.target_rho == 0.9282 and not fam.relaxation, fam.name
+        assert (sp.scale.low, sp.scale.high) == (1.0, 1.0) and (sp.output_scale.low, sp.output_scale.high) == (1.0, 1.0)
+        assert set(sp.placements) == {"torque", "acceleration", "output"}
+    (relaxed,) = RELAXATIONS
+    assert relaxed.relaxation and not relaxed.space.scale.fixed and relaxed.free == FAMILIES[-1].free + 1
+
+
+def _free(fam):
+    sp = fam.space
+    out = {k for k in ("radius", "com_error", "co_margin", "scale") if not getattr(sp, k).fixed}
+    if not sp.inertia_with_mass:
+        out.add("inertia_error")
+    return out | {"mass_" + sp.errors}
+
+
+def test_the_families_are_nested_with_more_free_unknowns_each():
+    from jilc.calibrate.families import FAMILIES
+
+    frees = [f.free for f in FAMILIES]
+    assert frees == sorted(frees) and frees == [0, 0, 2, 8, 9, 10]
+    for a, b in zip(FAMILIES[2:], FAMILIES[3:]):  # from the per-link family on, each frees a superset
+        assert _free(a) < _free(b), (a.name, b.name)
+    rng = np.random.default_rng(0)
+    for fam in FAMILIES:
+        sp = fam.space
+        v = discrete(sp) if fam.discrete else draw(sp, 8, rng)
+        if fam.discrete:
+            assert len(v.radius) == {"uniform": 2, "one_link": 6}[sp.errors] * 3, fam.name
+        if sp.inertia_with_mass:
+            np.testing.assert_array_equal(v.inertia_error, v.mass_error)
+        if sp.errors == "one_link":  # one link has errors, the other two are exact
+            assert ((v.mass_error != 1.0).sum(axis=1) == 1).all()
+        if sp.errors == "uniform":
+            assert (v.mass_error == v.mass_error[:, :1]).all()
+        for key in ("radius", "co_margin", "scale"):
+            if getattr(sp, key).fixed:
+                assert (getattr(v, key) == getattr(sp, key).low).all(), (fam.name, key)
+        if not fam.discrete:  # the refining stage keeps the family's ties and givens
+            p = perturb(sp, v, 2, 0.3, rng)
+            if sp.inertia_with_mass:
+                np.testing.assert_array_equal(p.inertia_error, p.mass_error)
+            assert (p.scale == 1.0).all() and ((p.radius == 0.02).all() or not sp.radius.fixed)
+    with pytest.raises(ValueError, match="calibration.space.radius: a discrete family needs it fixed"):
+        discrete(Space())
+
+
+def test_the_default_is_the_simplest_family_that_meets_the_goal():
+    from jilc.calibrate.families import FAMILIES, RELAXATIONS
+    from jilc.calibrate.ladder import Climb, choose_default
+    from jilc.calibrate.score import Scores
+
+    def climb(fam, its, claims):
+        s = Scores(np.asarray([its]), np.ones((1, 6), bool), np.zeros((1, 6), int), np.zeros((1, 3), int),
+                   np.asarray([claims]), np.asarray([np.abs(np.asarray(its) - PAPER_ITERATIONS).sum()]),
+                   np.asarray([np.abs(np.asarray(its) - PAPER_ITERATIONS).sum() + 5.0 * (6 - sum(claims[:6]))]))
+        return Climb(fam, None, None, None, s, s, s, None, {})
+
+    paper, near = PAPER_ITERATIONS.tolist(), (PAPER_ITERATIONS + 2).tolist()
+    far = (PAPER_ITERATIONS + 3).tolist()
+    ok, no7 = [True] * 7, [True] * 6 + [False]
+    climbs = [climb(FAMILIES[2], far, ok), climb(FAMILIES[3], near, ok), climb(FAMILIES[4], paper, ok),
+              climb(RELAXATIONS[0], paper, ok)]
+    assert choose_default(climbs)[0] == 1  # the fewest free unknowns among those within +-2 and 7 claims
+    climbs[1] = climb(FAMILIES[3], near, no7)
+    assert choose_default(climbs)[0] == 2
+    # none meets the goal: the lowest score, never the relaxation
+    climbs = [climb(FAMILIES[2], far, ok), climb(FAMILIES[3], near, no7), climb(RELAXATIONS[0], paper, ok)]
+    k, reason = choose_default(climbs)
+    assert k == 1 and reason.startswith("no family meets the goal")
 
 
 def test_bad_ranges_are_named():
@@ -122,7 +217,7 @@ def test_cli_writes_the_calibration_files(tmp_path):
     summary = json.loads((out / "calibration.json").read_text())
     assert summary["variants"] == 3 and summary["best_overrides"][0].startswith("robot.radius=")
     lines = (out / "calibration.csv").read_text().splitlines()
-    assert len(lines) == 4 and "claim5_paper_stop_joints" in lines[0]
+    assert len(lines) == 4 and "claim5_paper_stop_joints" in lines[0] and "claim6_set3_fewest_iterations" in lines[0]
     # the best variant's overrides compose and run as the main job
     run = subprocess.run([sys.executable, "-m", "jilc", *summary["best_overrides"], "sim.dt=0.05",
                           "ilc.max_iterations=2", "output.figures=false", "output.rho=false",

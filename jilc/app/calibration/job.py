@@ -30,14 +30,14 @@ from ...model.variants import rho_on_grid, with_link_errors
 from ...results.atomic import atomic_write_bytes, atomic_write_text, staged_files
 from ...results.rows import write_csv
 from ...calibrate.run import RUNS_PER_VARIANT, Evaluation, Settings, calibrate, evaluate, rank
-from ...calibrate.score import PAPER_ITERATIONS, PAPER_RUNS, Scores
+from ...calibrate.score import CLAIM_NAMES as SCORE_CLAIMS
+from ...calibrate.score import PAPER_ITERATIONS, PAPER_RUNS, SCORED, Scores
 from ...calibrate.space import Range, Space, Variants, draw
 
 __all__ = ["space_and_settings", "run_calibration", "variant_overrides", "STATE"]
 
 STATE = "calibration_state.npz"
-CLAIM_NAMES = ("co_fewer_iterations", "all_converge", "set2_fewer_bea_cuts", "set2_more_iterations",
-               "paper_stop_joints")
+CLAIM_NAMES = SCORE_CLAIMS[:SCORED]  # the claims a search scores (claim 7 needs runs it does not make)
 
 
 def space_and_settings(cfg: dict) -> tuple:
@@ -118,7 +118,7 @@ def _columns(space: Space, e: Evaluation, order) -> dict:
         cols[f"bea_main_joint_set{k + 1}"] = s.main_joint[order, k] + 1  # 1-based like the paper; 0 = none
     for k, name in enumerate(CLAIM_NAMES):
         cols[f"claim{k + 1}_{name}"] = s.claims[order, k]
-    cols["claims_held"] = s.claims[order].sum(axis=-1)
+    cols["claims_held"] = s.claims[order, :SCORED].sum(axis=-1)
     cols["distance"], cols["score"] = s.distance[order], s.score[order]
     return cols
 
@@ -130,7 +130,7 @@ def _fine_rerun(space: Space, settings: Settings, e: Evaluation, best: int) -> d
     t0 = time.perf_counter()
     _, _, s, _, _ = evaluate(space, settings, e.variants.take([best]), dt=settings.fine_dt)
     return dict(dt=settings.fine_dt, iterations=s.iterations[0].tolist(), cut_trials=s.cut_trials[0].tolist(),
-                claims=s.claims[0].tolist(), distance=int(s.distance[0]),
+                claims=s.claims[0, :SCORED].tolist(), distance=int(s.distance[0]),
                 bea_main_joint=(s.main_joint[0] + 1).tolist(), seconds=time.perf_counter() - t0)
 
 
@@ -170,7 +170,7 @@ def run_calibration(cfg: dict, outdir, fingerprint: str = "") -> dict:
     write_csv(outdir / "calibration.csv", rows)
     buf = io.BytesIO()
     np.savez_compressed(buf, iterations=e.scores.iterations[order], paper_iterations=PAPER_ITERATIONS,
-                        claims=e.scores.claims[order], **{k: v for k, v in cols.items() if k not in ("placement",)},
+                        claims=e.scores.claims[order, :SCORED], **{k: v for k, v in cols.items() if k not in ("placement",)},
                         placement=cols["placement"].astype(str))
     atomic_write_bytes(outdir / "calibration.npz", buf.getvalue())
     arrays = dict(np.load(io.BytesIO(buf.getvalue())))
