@@ -298,3 +298,27 @@ def test_the_unknowns_are_config_keys_with_effect():
     with pytest.raises(ValueError, match="estimate.target_rho: these errors reach no rho"):
         build_experiment(typed_config({"estimate": {"mass_scale": 1.0, "com_scale": 1.0, "inertia_scale": None,
                                                     "target_rho": 0.5}}))
+
+
+def _screen(V=40, seed=0):
+    rng = np.random.default_rng(seed)
+    its = np.clip(PAPER_ITERATIONS + rng.integers(-4, 5, (V, 6)), 1, None)
+    return dict(radius=[0.02] * V, mass_1=np.exp(rng.normal(0, 0.3, V)).tolist(), mass_2=[1.0] * V,
+                mass_3=[1.0] * V, com_1=[1.0] * V, com_2=[1.0] * V, com_3=[1.0] * V,
+                inertia_1=[1.0] * V, inertia_2=[1.0] * V, inertia_3=[1.0] * V, co_margin=rng.uniform(0.1, 0.5, V).tolist(),
+                scale=[1.0] * V, placement=["acceleration"] * V, reached=[True] * V, iterations=its.tolist(),
+                claims=np.ones((V, SCORED), bool).tolist(), distance=np.abs(its - PAPER_ITERATIONS).sum(1).tolist())
+
+
+def test_the_ladder_figures_show_the_free_unknowns_only(tmp_path):
+    from jilc.plots.calibration import _free_columns, plot_counts, plot_ladder, plot_pairs
+
+    screens = {"fam": _screen()}
+    assert _free_columns(screens["fam"]) == ["mass_1", "co_margin"]  # fixed ones get no panel
+    assert plot_counts(screens, tmp_path / "c.png", "fam").is_file()
+    assert plot_pairs(screens, tmp_path / "p.png").is_file()
+    fixed = dict(_screen(6), mass_1=[1.0] * 6, co_margin=[0.3] * 6)
+    assert plot_counts({"d": fixed}, tmp_path / "d.png", "d").is_file()  # a discrete family: one panel
+    best = dict(coarse=dict(distance=3), fine=dict(distance=4, claims={k: True for k in CLAIM_NAMES}))
+    summary = dict(families=[dict(name="fam", free=2, best=best)])
+    assert plot_ladder(summary, tmp_path / "l.png").is_file()

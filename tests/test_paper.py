@@ -1,28 +1,32 @@
 """The paper's experiment: 3 gain sets x BEA, CO, disturbance on, dt = 1e-3, one batch.
 
-The counts below are the ones the README reports ("Results of the paper's
-experiment"; the set-1 errors are in "The main job"). The engine is deterministic
-on a given machine, so they are asserted exactly: a change of any count is a
-change of the README's table. Paper claims 1-4 are those of docs/model.md section 8.
+Two models: the first guess (``jilc.paper_robot()`` / ``paper_estimate()``, the
+README's "first guess" column of "Reproducing the paper") and the default model
+(``jilc.calibrated_model()``), whose counts, claims and provenance are recorded in
+docs/results/calibration.json by the parsimony ladder (docs/calibration.md). The
+engine is deterministic on a given machine, so counts are asserted exactly. The
+claims are those of jilc.calibrate.score.CLAIM_NAMES (docs/model.md section 8).
 """
+
+import json
+from pathlib import Path
+
 
 import numpy as np
 import pytest
 
 import jilc
+from jilc.calibrate.score import CLAIM_NAMES, PAPER_ITERATIONS, PAPER_SET1_FINAL, score
 
 SETS = ("set1", "set2", "set3")
 DT = 1e-3
 EPS = 0.3  # the paper's BEA radius (the default)
 MU = 0.005  # the paper's accuracy goal (3.6) (the default)
 
-# README, "Results of the paper's experiment": (BEA, CO) per gain set.
+# README, "Reproducing the paper", the first guess at dt = 1e-3: (BEA, CO) per gain set.
 README_ITERATIONS = {"set1": (18, 12), "set2": (24, 20), "set3": (26, 24)}
 README_CUT_TRIALS = {"set1": (10, 2), "set2": (8, 2), "set3": (11, 4)}
-# README, "The main job": final max |e_i| of set 1 as printed there, to three
-# significant figures; the measured values must round to exactly these.
-README_SET1_FINAL = {"bea": (4.97e-03, 8.96e-04, 3.83e-03), "co": (4.10e-03, 3.42e-04, 1.30e-03)}
-PRINTED = "{:.2e}"  # the README's format: three significant figures
+RESULT = Path(__file__).resolve().parent.parent / "docs" / "results" / "calibration.json"
 
 
 @pytest.fixture(scope="module")
@@ -67,13 +71,6 @@ def test_cut_trial_counts_are_the_readmes(paper):
     assert _by_set(paper.cut_trials) == README_CUT_TRIALS
 
 
-def test_set1_final_errors_are_the_readmes(paper):
-    for b, algorithm in enumerate(("bea", "co")):
-        measured = [PRINTED.format(x) for x in paper.final_max_abs_error[b]]
-        printed = [PRINTED.format(x) for x in README_SET1_FINAL[algorithm]]
-        assert measured == printed, (algorithm, paper.final_max_abs_error[b].tolist())
-
-
 def test_co_needs_fewer_iterations_than_bea_for_every_set(paper):
     """Paper claim 1."""
     it = paper.iterations.reshape(3, 2)
@@ -116,33 +113,101 @@ def test_bea_error_norm_is_capped_at_eps(paper):
     assert (paper.error_norm_max[1::2][co_cut] > 0.3).any()  # CO allows larger deviations
 
 
-# --- the calibrated model (the main job's default, jilc.model.calibrated) ------------------
+# --- the default model (jilc.model.calibrated), recorded by the ladder ---------------------
+
+
+@pytest.fixture(scope="module")
+def record():
+    summary = json.loads(RESULT.read_text())
+    by_name = {f["name"]: f for f in summary["families"]}
+    return summary, by_name[summary["default"]["family"]]
 
 
 @pytest.fixture(scope="module")
 def calibrated():
+    """The default's six runs at dt = 1e-3 with the disturbance, and without it."""
     robot, estimate, kw = jilc.calibrated_model()
-    gains = jilc.stack_gains([jilc.paper_gains(s) for s in SETS for _ in range(2)])
-    return jilc.run_ilc(robot, estimate, gains, ["bea", "co"] * 3, dt=1e-3, **kw), robot, estimate
+    gains = jilc.stack_gains([jilc.paper_gains(s) for s in SETS for _ in range(2)] * 2)
+    scale = np.repeat([kw["disturbance_scale"], 0.0], 6)
+    res = jilc.run_ilc(robot, estimate, gains, ["bea", "co"] * 6, dt=1e-3, max_iterations=30,
+                       **dict(kw, disturbance_scale=scale))
+    on, off = slice(0, 6), slice(6, 12)
+    s = score(res.iterations[None, on], res.converged[None, on], res.cut[None, on], res.stop_joint[None, on],
+              max_iterations=30, iterations_off=res.iterations[None, off], converged_off=res.converged[None, off])
+    return res, s, robot, estimate
 
 
-def test_calibrated_model_counts_are_within_two_of_the_papers(calibrated):
-    res, robot, estimate = calibrated
-    assert res.iterations.tolist() == [17, 13, 18, 16, 13, 8]  # README "Reproducing the paper"
-    assert res.cut_trials.tolist() == [11, 2, 6, 0, 8, 1]
-    paper = np.array([19, 13, 20, 16, 13, 9])  # docs/model.md#8-the-papers-reported-results
-    assert np.abs(res.iterations - paper).max() <= 2 and np.abs(res.iterations - paper).sum() == 5
+def test_the_result_file_records_its_provenance(record):
+    summary, default = record
+    prov = summary["provenance"]
+    assert len(prov["commit"]) == 40 and int(prov["commit"], 16) >= 0
+    assert prov["seed"] == summary["settings"]["seed"] and prov["command"].startswith("python -m jilc.calibrate")
+    assert summary["paper"]["iterations"] == PAPER_ITERATIONS.tolist()
+    assert summary["paper"]["claims"] == list(CLAIM_NAMES)
+    names = [f["name"] for f in summary["families"]]
+    frees = [f["free"] for f in summary["families"] if not f["relaxation"]]
+    assert frees == sorted(frees) and len(names) == len(set(names))
+    for f in summary["families"]:
+        assert f["screened"] >= 1 and len(f["reranked"]) >= 1, f["name"]
+        for r in f["reranked"]:  # the re-ranked variants: counts at both steps
+            assert len(r["coarse"]["iterations"]) == 6 and len(r["fine"]["iterations"]) == 6
+        assert f["best"]["fine"]["iterations"] == f["reranked"][0]["fine"]["iterations"]
+    assert summary["settings"]["dt"] == 1e-3 and summary["settings"]["fine_dt"] == 1e-5
+    assert not default["relaxation"]
+
+
+def test_calibrated_py_is_the_result_files_default(record):
+    best = record[1]["best"]
+    c = jilc.model.calibrated.CALIBRATED
+    assert c["radius"] == pytest.approx(best["radius"], rel=1e-5)
+    for name, key in (("mass_scale", "mass"), ("com_scale", "com"), ("inertia_scale", "inertia")):
+        np.testing.assert_allclose(c[name], [best[f"{key}_{j}"] for j in (1, 2, 3)], rtol=1e-5)
+    assert c["co_margin"] == pytest.approx(best["co_margin"], rel=1e-5)
+    assert c["disturbance_placement"] == best["placement"] and c["disturbance_scale"] == best["scale"] == 1.0
+
+
+def test_the_defaults_six_runs_at_1e3_are_the_recorded_counts(calibrated, record):
+    res, s, robot, estimate = calibrated
+    coarse = record[1]["best"]["coarse"]
+    assert s.iterations[0].tolist() == coarse["iterations"]
+    assert s.cut_trials[0].tolist() == coarse["cut_trials"]
+    assert (s.main_joint[0] + 1).tolist() == coarse["bea_main_joint"]
+    assert res.iterations[6:].tolist() == coarse["iterations_disturbance_off"]
     assert abs(jilc.contraction_factor(robot, estimate) - 0.9282) < 5e-4  # the paper's rho
 
 
-def test_calibrated_model_holds_claims_1_to_4_but_not_5(calibrated):
+@pytest.mark.parametrize("k,name", list(enumerate(CLAIM_NAMES)))
+def test_each_claim_of_the_default_at_1e3_is_as_recorded(calibrated, record, k, name):
+    """The seven claims (jilc.calibrate.score), re-measured at dt = 1e-3 against the record."""
+    assert bool(calibrated[1].claims[0, k]) == record[1]["best"]["coarse"]["claims"][name]
+
+
+def test_the_defaults_claims_at_1e5_are_recorded_for_all_seven(record):
+    fine = record[1]["best"]["fine"]
+    assert list(fine["claims"]) == list(CLAIM_NAMES)
+    assert all(isinstance(v, bool) for v in fine["claims"].values())  # claim 7 evaluated at 1e-5 too
+    assert fine["distance"] == int(np.abs(np.asarray(fine["iterations"]) - PAPER_ITERATIONS).sum())
+
+
+def test_the_held_out_final_errors_are_the_log_ratio_of_the_recorded_errors(record):
+    best = record[1]["best"]
+    ratio = np.log10(np.asarray(best["set1_final_error"]) / PAPER_SET1_FINAL)
+    np.testing.assert_allclose(best["set1_final_log10_ratio"], ratio, atol=1e-3)
+    assert (np.asarray(best["set1_final_error"]) < MU).all()  # the goal trial is below mu
+
+
+def test_the_defaults_final_errors_at_1e3_are_below_mu_and_near_the_papers(calibrated):
+    """Set 1's final max |e_i| at dt = 1e-3 within a factor of 10 of the paper's (held out)."""
     res = calibrated[0]
-    it, cuts = res.iterations.reshape(3, 2), res.cut_trials.reshape(3, 2)
-    assert (it[:, 1] < it[:, 0]).all()  # 1: CO needs fewer iterations for every set
-    assert res.converged.all() and (res.final_max_abs_error < 0.005).all()  # 2
-    assert cuts[1, 0] < cuts[0, 0] and cuts[1, 1] <= cuts[0, 1]  # 3
-    assert (it[1] > it[0]).all()  # 4
-    # 5 does not hold: joint 3 (index 2) cuts most BEA trials of every set, set 3 included
-    for s in range(3):
-        joints = res.stop_joint[2 * s][res.cut[2 * s]]
-        assert np.bincount(joints, minlength=3).argmax() == 2
+    final = res.final_max_abs_error[:2]
+    assert (final < MU).all()
+    assert (np.abs(np.log10(final / PAPER_SET1_FINAL)) < 1.0).all(), final.tolist()
+
+
+def test_docs_calibration_prints_the_result_files_tables(record):
+    """docs/calibration.md's tables are those the result file gives (markdown_tables)."""
+    from jilc.app.calibration.ladder import markdown_tables
+
+    doc = (RESULT.parent.parent / "calibration.md").read_text()
+    for name, table in markdown_tables(record[0]).items():
+        assert table in doc, name

@@ -202,3 +202,75 @@ def run_ladder(cfg: dict, outdir) -> dict:
     print(f"{screened} variants screened; ladder {wall:.0f} s; results in {outdir}")
     return summary
 
+
+
+# ----------------------------------------------------------------------------- docs tables
+
+CLAIM_TEXT = ("CO needs fewer iterations than BEA for every set",
+              "every run reaches mu with the disturbance on",
+              "set 2: fewer BEA cut trials than set 1, no more CO cut trials",
+              "set 2 needs more iterations than set 1, for both",
+              "joint 3 cuts most BEA trials for sets 1 and 2, joint 2 for set 3",
+              "set 3 needs the fewest iterations, for both",
+              "the disturbance off: every count within max(2, 20 %) of the count with it")
+
+
+def _its(x) -> str:
+    return " ".join(str(v) for v in x)
+
+
+def _held(claims: dict) -> str:
+    failed = [str(k + 1) for k, v in enumerate(claims.values()) if v is False]
+    unknown = [str(k + 1) for k, v in enumerate(claims.values()) if v is None]
+    out = f"{sum(v is True for v in claims.values())}/7"
+    out += f" (fail: {', '.join(failed)})" if failed else ""
+    out += " (7 not run)" if unknown else ""
+    return out
+
+
+def markdown_tables(summary: dict) -> dict:
+    """The docs' tables of a ladder (docs/calibration.md prints them verbatim; a test
+    regenerates them from docs/results/calibration.json): ``ladder``, ``ranges``,
+    ``default`` and ``claims``."""
+    fams = summary["families"]
+    rows = ["| family | free | screened | meet the goal at 1e-3 | best at 1e-3 (distance) | "
+            "best at 1e-5 (distance) | claims at 1e-5 | placement |", "|---|---|---|---|---|---|---|---|"]
+    for f in fams:
+        b = f["best"]
+        name = f["name"] + (" (relaxation)" if f["relaxation"] else "")
+        rows.append(f"| {name} | {f['free']} | {f['screened']} | {f['goal_at_dt']['count']} | "
+                    f"{_its(b['coarse']['iterations'])} ({b['coarse']['distance']}) | "
+                    f"{_its(b['fine']['iterations'])} ({b['fine']['distance']}) | {_held(b['fine']['claims'])} | "
+                    f"{b['placement']} |")
+    ranges = ["| family | variants | " + " | ".join(UNKNOWN_COLUMNS) + " | placement |",
+              "|---" * (len(UNKNOWN_COLUMNS) + 3) + "|"]
+    for f in fams:
+        g = f["goal_at_dt"]
+        if g["count"]:
+            r = g["ranges"]
+            cells = [(f"{r[k][0]:.3g}" if r[k][0] == r[k][1] else f"{r[k][0]:.3g}–{r[k][1]:.3g}") for k in UNKNOWN_COLUMNS]
+            ranges.append(f"| {f['name']} | {g['count']} | " + " | ".join(cells) + f" | {', '.join(r['placement'])} |")
+    d = next(f for f in fams if f["name"] == summary["default"]["family"])
+    b = d["best"]
+    runs = ("BEA set 1", "CO set 1", "BEA set 2", "CO set 2", "BEA set 3", "CO set 3")
+    default = ["| run | paper | dt = 1e-5 (cut trials) | dt = 1e-3 (cut trials) | 1e-5, disturbance off | "
+               "1e-3, disturbance off |", "|---|---|---|---|---|---|"]
+    off_f = b["fine"].get("iterations_disturbance_off", ["–"] * 6)
+    for k, r in enumerate(runs):
+        default.append(f"| {r} | {summary['paper']['iterations'][k]} | **{b['fine']['iterations'][k]}** "
+                       f"({b['fine']['cut_trials'][k]}) | {b['coarse']['iterations'][k]} ({b['coarse']['cut_trials'][k]}) | "
+                       f"{off_f[k]} | {b['coarse']['iterations_disturbance_off'][k]} |")
+    default.append(f"| sum \\|jilc − paper\\| | | **{b['fine']['distance']}** | {b['coarse']['distance']} | | |")
+    claims = ["| claim | scored | dt = 1e-5 | dt = 1e-3 |", "|---|---|---|---|"]
+    word = {True: "holds", False: "fails", None: "not run"}
+    for k, name in enumerate(CLAIM_NAMES):
+        claims.append(f"| {k + 1}. {CLAIM_TEXT[k]} (`{name}`) | {'yes' if k < SCORED else 'held out'} | "
+                      f"{word[b['fine']['claims'][name]]} | {word[b['coarse']['claims'][name]]} |")
+    ratio = b["set1_final_log10_ratio"]
+    errors = ["| set 1 | joint 1 | joint 2 | joint 3 |", "|---|---|---|---|"]
+    for a, algo in enumerate(("BEA", "CO")):
+        errors.append(f"| {algo}: jilc (paper) | " + " | ".join(
+            f"{b['set1_final_error'][a][j]:.2e} ({summary['paper']['set1_final_error'][a][j]:.2e})" for j in range(3)) + " |")
+        errors.append(f"| {algo}: log10 ratio | " + " | ".join(f"{ratio[a][j]:+.2f}" for j in range(3)) + " |")
+    return dict(ladder="\n".join(rows), ranges="\n".join(ranges), default="\n".join(default),
+                claims="\n".join(claims), errors="\n".join(errors))
