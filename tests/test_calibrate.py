@@ -167,7 +167,7 @@ SMALL = dict(dt=0.05, max_iterations=4, fine_dt=0.0, batch_variants=2)
 
 
 def test_a_variants_six_runs_equal_the_same_runs_alone():
-    space = Space()
+    space = Space(scale=Range(0.5, 1.5), output_scale=Range(0.005, 0.1, log=True))  # a free amplitude, a leaf per run
     v = draw(space, 2, np.random.default_rng(3))
     settings = Settings(samples=2, **SMALL)
     _, _, s, results, factors = evaluate(space, settings, v)
@@ -254,7 +254,8 @@ def test_the_calibration_preset_and_cfg_flags_compose(tmp_path):
 def test_an_interrupted_calibration_resumes_from_its_state_file(tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
-    from jilc.app.calibration import job, run
+    from jilc.app.calibration import job
+    from jilc.calibrate import run
     from jilc.app.calibration.schema import CalibrationConfig
 
     cfg = OmegaConf.to_container(OmegaConf.merge(OmegaConf.structured(CalibrationConfig), {
