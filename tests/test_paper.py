@@ -206,8 +206,29 @@ def test_the_defaults_final_errors_at_1e3_are_below_mu_and_near_the_papers(calib
 
 def test_docs_calibration_prints_the_result_files_tables(record):
     """docs/calibration.md's tables are those the result file gives (markdown_tables)."""
-    from jilc.app.calibration.ladder import markdown_tables
+    from jilc.app.calibration.ladder import markdown_tables, ranges_table
 
     doc = (RESULT.parent.parent / "calibration.md").read_text()
     for name, table in markdown_tables(record[0]).items():
         assert table in doc, name
+    screens = json.loads((RESULT.parent / "calibration_screen.json").read_text())
+    assert ranges_table(screens) in doc
+    assert [f["name"] for f in record[0]["families"]] == list(screens)
+    for f in record[0]["families"]:  # the screen file holds every screened variant
+        assert len(screens[f["name"]]["distance"]) == f["screened"]
+
+
+def test_no_screened_variant_holds_claim_5_within_two(record):
+    """docs/calibration.md: 30 screened variants hold claim 5, none with its counts within
+    +-2; the closest is at distance 14, in the family radius."""
+    screens = json.loads((RESULT.parent / "calibration_screen.json").read_text())
+    held, closest = 0, {}
+    for name, s in screens.items():
+        claim5 = np.asarray(s["claims"], bool)[:, 4]
+        within = np.abs(np.asarray(s["iterations"]) - PAPER_ITERATIONS).max(axis=1) <= 2
+        assert not (claim5 & within).any(), name
+        held += int(claim5.sum())
+        if claim5.any():
+            closest[name] = int(np.asarray(s["distance"])[claim5].min())
+    assert held == 30 and min(closest.values()) == 14 and closest["radius"] == 14
+    assert sum(len(f["reranked"]) for f in record[0]["families"]) == 11

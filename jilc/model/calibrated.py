@@ -1,13 +1,16 @@
-"""The calibrated model: the variant of the paper's unknowns that reproduces it best.
+"""The calibrated model: the default model of the main job, chosen by the parsimony ladder.
 
-``python -m jilc.calibrate`` (2,384 variants: link radius, the estimate's per-link
-mass, COM and inertia errors scaled to the paper's rho = 0.9282, CO margin, where the
-disturbance enters and its scale) found this variant closest to the paper's
-iteration counts with claims 1-4 holding (docs/model.md#2-assumptions-where-the-paper-is-silent).
-It is the main job's default model; :data:`FIRST_GUESS` (uniform cylinders of
-radius 0.02, every estimate mass x 1.9282, a joint-torque disturbance) is the model
-before calibration, the preset ``+experiment=first_guess`` and the default of the
-Python functions :func:`paper_robot` / :func:`paper_estimate` / :func:`run_ilc`.
+``python -m jilc.calibrate ladder.enabled=true`` (docs/calibration.md) calibrated
+nested model families, each keeping the paper's rho = 0.9282 and the disturbance
+(3.7) at its own amplitude, re-ranked each family's best at the paper's step 1e-5,
+and chose this variant: the best at 1e-5 of the family ``radius`` (per-link mass,
+COM and inertia factors and the link radius free; the CO margin at eps). Its record
+(seed, search space, code commit, counts at both steps) is
+``docs/results/calibration.json``; ``tests/test_paper.py`` checks these values
+against it. :data:`FIRST_GUESS` (uniform cylinders of radius 0.02, every estimate
+mass x 1.9282, a joint-torque disturbance) is the model before calibration, the
+preset ``+experiment=first_guess`` and the default of the Python functions
+:func:`paper_robot` / :func:`paper_estimate` / :func:`run_ilc`.
 """
 
 from __future__ import annotations
@@ -17,13 +20,13 @@ from .robot import Robot, paper_estimate, paper_robot
 __all__ = ["CALIBRATED", "FIRST_GUESS", "calibrated_model"]
 
 CALIBRATED = dict(
-    radius=0.0300868,  # [m] link radius of the true arm (and of the estimate's geometry)
-    mass_scale=(1.51674, 0.94769, 0.631571),  # the estimate's link masses x these
-    com_scale=(0.969673, 0.973643, 0.827534),  # the estimate's centres of mass x these
-    inertia_scale=(0.722714, 0.754723, 1.21333),  # the estimate's inertias x these
-    co_margin=0.198455,  # [rad] CO box Q_max = max_t |q_d| + margin
+    radius=0.0415173,  # [m] link radius of the true arm (and of the estimate's geometry)
+    mass_scale=(0.981397, 0.782334, 0.72273),  # the estimate's link masses x these
+    com_scale=(1.1656, 0.866522, 0.79254),  # the estimate's centres of mass x these
+    inertia_scale=(0.973662, 0.736896, 0.846894),  # the estimate's inertias x these
+    co_margin=0.3,  # [rad] CO box Q_max = max_t |q_d| + margin (the first guess's eps: not free in this family)
     disturbance_placement="acceleration",  # eta of (3.7) as a joint acceleration (torque A(q) eta)
-    disturbance_scale=0.582865,
+    disturbance_scale=1.0,  # (3.7)'s own amplitude
 )
 FIRST_GUESS = dict(radius=0.02, mass_scale=(1.9282,) * 3, com_scale=1.0, inertia_scale=None, co_margin=None,
                    disturbance_placement="torque", disturbance_scale=1.0)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from matplotlib.ticker import NullFormatter
+
 from ._common import _new_figure, _save
 
 __all__ = ["plot_score_distribution", "plot_sensitivity", "plot_counts", "plot_pairs", "plot_ladder"]
@@ -59,7 +61,7 @@ def _free_columns(screen: dict) -> list:
             if k in screen and np.ptp(np.asarray(screen[k], float)) > 1e-9 * max(1.0, np.abs(screen[k]).max())]
 
 
-def _bands(x, y, log: bool, bins: int = 10):
+def _bands(x, y, log: bool, bins: int = 6):
     """Bin centres and the 10/50/90 % quantiles of y in quantile bins of x."""
     edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
     which = np.clip(np.digitize(x, edges[1:-1]), 0, edges.size - 2)
@@ -105,6 +107,7 @@ def plot_counts(screens: dict, path, family: str, paper=(19, 13, 20, 16, 13, 9))
                 ax.plot(mid, q[:, 1], color="tab:blue", lw=1)
             if log:
                 ax.set_xscale("log")
+                ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_ylim(0, min(float(its.max()) + 2, 42))
             ax.tick_params(labelsize=6)
             if r == 0:
@@ -116,19 +119,18 @@ def plot_counts(screens: dict, path, family: str, paper=(19, 13, 20, 16, 13, 9))
     return _save(fig, path)
 
 
-def plot_pairs(screens: dict, path, families=None):
-    """Pairwise scatter of the free unknowns of each family's variants that meet the
-    goal at the screen's step (counts within +-2, claims 1-6), over all its variants
-    (grey): how well the data pin the unknowns. One block per family with any such variant."""
-    families = families or [f for f, s in screens.items() if _goal(s).any() and len(_free_columns(s)) >= 2]
-    if not families:
-        families = [max(screens, key=lambda f: len(_free_columns(screens[f])))]
-    name = families[-1]
+def plot_pairs(screens: dict, path, family: str | None = None):
+    """Pairwise scatter of the free unknowns of one family's variants that meet the goal
+    at the screen's step (counts within +-2, claims 1-6; where none does, claims 1-6 but
+    5), over all its variants (grey): how well the data pin the unknowns."""
+    name = family or max(screens, key=lambda f: len(_free_columns(screens[f])))
     s = screens[name]
     cols = _free_columns(s)
     m = len(cols)
     fig = _new_figure(1.6 * m + 1, 1.6 * m + 1)
-    goal = _goal(s)
+    goal, label = _goal(s), "claims 1-6"
+    if not goal.any():
+        goal, label = _goal(s, skip=(4,)), "claims 1-4 and 6 (none holds 5)"
     near = (np.asarray(s["distance"]) <= np.quantile(s["distance"], 0.05)) & ~goal
     for i, a in enumerate(cols):
         for j, b in enumerate(cols[:i]):
@@ -139,22 +141,26 @@ def plot_pairs(screens: dict, path, families=None):
             ax.scatter(x[goal], y[goal], s=8, color="tab:red", lw=0)
             if b in LOG_COLUMNS:
                 ax.set_xscale("log")
+                ax.xaxis.set_minor_formatter(NullFormatter())
             if a in LOG_COLUMNS:
                 ax.set_yscale("log")
+                ax.yaxis.set_minor_formatter(NullFormatter())
             ax.tick_params(labelsize=5)
             if j == 0:
                 ax.set_ylabel(a, fontsize=7)
             if i == m - 1:
                 ax.set_xlabel(b, fontsize=7)
-    fig.suptitle(f"{name}: the unknowns of the {int(goal.sum())} variants that meet the goal at the screen's step "
-                 f"(red), the best 5 % by distance (blue), all {len(goal)} (grey)", fontsize=9)
+    fig.suptitle(f"{name}: the {int(goal.sum())} variants with counts within +-{GOAL} and {label} at the screen's "
+                 f"step (red), the best 5 % by distance (blue), all {len(goal)} (grey)", fontsize=9)
     return _save(fig, path)
 
 
-def _goal(s: dict, paper=(19, 13, 20, 16, 13, 9)) -> np.ndarray:
-    its = np.asarray(s["iterations"])
+def _goal(s: dict, paper=(19, 13, 20, 16, 13, 9), skip=()) -> np.ndarray:
+    """(V,) bool: counts within +-GOAL of ``paper`` and every claim of ``s["claims"]`` but ``skip`` held."""
+    its, claims = np.asarray(s["iterations"]), np.asarray(s["claims"], bool)
+    keep = [k for k in range(claims.shape[1]) if k not in skip]
     return (np.asarray(s["reached"], bool) & (np.abs(its - np.asarray(paper)).max(axis=-1) <= GOAL)
-            & np.asarray(s["claims"], bool).all(axis=-1))
+            & claims[:, keep].all(axis=-1))
 
 
 def plot_ladder(summary: dict, path):
@@ -169,12 +175,12 @@ def plot_ladder(summary: dict, path):
     ax.plot(x, coarse, "o", color="tab:blue", label="distance at the screen's step")
     ax.plot(x, fine, "s", color="tab:red", label="distance at the fine step")
     for k, f in enumerate(fams):
-        held = sum(bool(v) for v in f["best"]["fine"]["claims"].values())
-        ax.annotate(f"{held}/7", (x[k], fine[k]), textcoords="offset points", xytext=(6, 4), fontsize=8)
+        claims = [v for v in f["best"]["fine"]["claims"].values() if v is not None]
+        ax.annotate(f"{sum(claims)}/{len(claims)}", (x[k], fine[k]), textcoords="offset points", xytext=(6, 4), fontsize=8)
     ax.set_xticks(x)
     ax.set_xticklabels([f"{f['name']}\n({f['free']} free)" for f in fams], fontsize=7)
     ax.set_ylabel("sum |iterations - paper's| of the best")
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=8)
-    ax.set_title("The parsimony ladder (labels: claims held at the fine step)", fontsize=9)
+    ax.set_title("The parsimony ladder (labels: claims held / evaluated at the fine step)", fontsize=9)
     return _save(fig, path)

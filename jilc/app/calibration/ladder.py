@@ -158,6 +158,7 @@ def run_ladder(cfg: dict, outdir) -> dict:
     _, settings = space_and_settings(cfg["calibration"])
     lad = cfg["ladder"]
     fams = [family(n) for n in lad["families"]]
+    origin = provenance()  # the code that runs, before any file may change
     t0 = time.perf_counter()
     climbs, records, screens, offs_of = [], [], {}, []
     for fam in fams:
@@ -182,7 +183,7 @@ def run_ladder(cfg: dict, outdir) -> dict:
         records[k] = family_record(climbs[k], offs_of[k])
     screened = sum(r["screened"] for r in records)
     summary = dict(
-        provenance=dict(**provenance(), seed=settings.seed, command=" ".join(["python -m jilc.calibrate", *sys.argv[1:]])),
+        provenance=dict(**origin, seed=settings.seed, command=" ".join(["python -m jilc.calibrate", *sys.argv[1:]])),
         settings=dict(cfg["calibration"], space=None), ladder={k: v for k, v in lad.items()},
         paper=dict(runs=[f"{a}_{g}" for g, a in PAPER_RUNS], iterations=PAPER_ITERATIONS.tolist(),
                    set1_final_error=PAPER_SET1_FINAL.tolist(), claims=list(CLAIM_NAMES)),
@@ -196,7 +197,7 @@ def run_ladder(cfg: dict, outdir) -> dict:
     if cfg.get("figures", True):
         with staged_files(outdir) as stage:
             plot_counts(screens, stage / "calibration_counts.png", family=lad.get("figure_family") or fams[-1].name)
-            plot_pairs(screens, stage / "calibration_pairs.png")
+            plot_pairs(screens, stage / "calibration_pairs.png", family=lad.get("figure_family") or fams[-1].name)
             plot_ladder(summary, stage / "calibration_ladder.png")
     print(f"default: {reason}")
     print(f"{screened} variants screened; ladder {wall:.0f} s; results in {outdir}")
@@ -230,8 +231,8 @@ def _held(claims: dict) -> str:
 
 def markdown_tables(summary: dict) -> dict:
     """The docs' tables of a ladder (docs/calibration.md prints them verbatim; a test
-    regenerates them from docs/results/calibration.json): ``ladder``, ``ranges``,
-    ``default`` and ``claims``."""
+    regenerates them from docs/results/calibration.json): ``run``, ``ladder``,
+    ``default``, ``claims`` and ``errors``."""
     fams = summary["families"]
     rows = ["| family | free | screened | meet the goal at 1e-3 | best at 1e-3 (distance) | "
             "best at 1e-5 (distance) | claims at 1e-5 | placement |", "|---|---|---|---|---|---|---|---|"]
@@ -242,14 +243,6 @@ def markdown_tables(summary: dict) -> dict:
                     f"{_its(b['coarse']['iterations'])} ({b['coarse']['distance']}) | "
                     f"{_its(b['fine']['iterations'])} ({b['fine']['distance']}) | {_held(b['fine']['claims'])} | "
                     f"{b['placement']} |")
-    ranges = ["| family | variants | " + " | ".join(UNKNOWN_COLUMNS) + " | placement |",
-              "|---" * (len(UNKNOWN_COLUMNS) + 3) + "|"]
-    for f in fams:
-        g = f["goal_at_dt"]
-        if g["count"]:
-            r = g["ranges"]
-            cells = [(f"{r[k][0]:.3g}" if r[k][0] == r[k][1] else f"{r[k][0]:.3g}–{r[k][1]:.3g}") for k in UNKNOWN_COLUMNS]
-            ranges.append(f"| {f['name']} | {g['count']} | " + " | ".join(cells) + f" | {', '.join(r['placement'])} |")
     d = next(f for f in fams if f["name"] == summary["default"]["family"])
     b = d["best"]
     runs = ("BEA set 1", "CO set 1", "BEA set 2", "CO set 2", "BEA set 3", "CO set 3")
@@ -272,5 +265,30 @@ def markdown_tables(summary: dict) -> dict:
         errors.append(f"| {algo}: jilc (paper) | " + " | ".join(
             f"{b['set1_final_error'][a][j]:.2e} ({summary['paper']['set1_final_error'][a][j]:.2e})" for j in range(3)) + " |")
         errors.append(f"| {algo}: log10 ratio | " + " | ".join(f"{ratio[a][j]:+.2f}" for j in range(3)) + " |")
-    return dict(ladder="\n".join(rows), ranges="\n".join(ranges), default="\n".join(default),
+    run = ["| wall time | variants screened at 1e-3 | screen, variants per s | re-ranked at 1e-5 | re-rank, variants per s | seed | commit |",
+           "|---|---|---|---|---|---|---|",
+           f"| {summary['wall_seconds']:,.0f} s | {summary['screened']:,} | {summary['screen_variants_per_s']:.2f} | "
+           f"{sum(len(f['reranked']) for f in fams)} | {summary['fine_variants_per_s']:.4f} | "
+           f"{summary['provenance']['seed']} | `{summary['provenance']['commit'][:10]}` |"]
+    return dict(run="\n".join(run), ladder="\n".join(rows), default="\n".join(default),
                 claims="\n".join(claims), errors="\n".join(errors))
+
+
+def ranges_table(screens: dict, skip=(4,)) -> str:
+    """Per family: how many screened variants have every count within +-2 of the paper's
+    and claims 1-6 held (the goal at the screen's step), how many do but for the claims
+    in ``skip`` (0-based; default claim 5), and the range of each unknown among the latter."""
+    from ...plots.calibration import _free_columns, _goal
+
+    head = ["| family | goal at 1e-3 | all but claim 5 | unknowns among those (min–max) |", "|---|---|---|---|"]
+    for name, s in screens.items():
+        near = _goal(s, skip=skip)
+        cells = []
+        for k in _free_columns(s):
+            x = np.asarray(s[k], float)[near]
+            if x.size:
+                cells.append(f"{k} {x.min():.3g}–{x.max():.3g}")
+        if near.any():
+            cells.append("placement " + ", ".join(sorted(set(np.asarray(s["placement"])[near].tolist()))))
+        head.append(f"| {name} | {int(_goal(s).sum())} | {int(near.sum())} | {'; '.join(cells) or '–'} |")
+    return "\n".join(head)
