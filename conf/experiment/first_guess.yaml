@@ -12,6 +12,5 @@ estimate:
   inertia_scale: null
 disturbance:
   placement: torque
-  scale: 1.0
 ilc:
   co_margin: null

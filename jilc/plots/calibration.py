@@ -126,14 +126,14 @@ def plot_pairs(screens: dict, path, family: str | None = None):
     name = family or max(screens, key=lambda f: len(_free_columns(screens[f])))
     s = screens[name]
     cols = _free_columns(s)
-    m = len(cols)
-    fig = _new_figure(1.6 * m + 1, 1.6 * m + 1)
+    m = len(cols) - 1  # rows: cols[1:], columns: cols[:-1]
+    fig = _new_figure(1.7 * m + 1, 1.7 * m + 1)
     goal, label = _goal(s), "claims 1-6"
     if not goal.any():
         goal, label = _goal(s, skip=(4,)), "claims 1-4 and 6 (none holds 5)"
     near = (np.asarray(s["distance"]) <= np.quantile(s["distance"], 0.05)) & ~goal
-    for i, a in enumerate(cols):
-        for j, b in enumerate(cols[:i]):
+    for i, a in enumerate(cols[1:]):
+        for j, b in enumerate(cols[: i + 1]):
             ax = fig.add_subplot(m, m, i * m + j + 1)
             x, y = np.asarray(s[b], float), np.asarray(s[a], float)
             ax.scatter(x, y, s=2, color="0.8", lw=0)
