@@ -232,3 +232,14 @@ def test_no_screened_variant_holds_claim_5_within_two(record):
             closest[name] = int(np.asarray(s["distance"])[claim5].min())
     assert held == 30 and min(closest.values()) == 14 and closest["radius"] == 14
     assert sum(len(f["reranked"]) for f in record[0]["families"]) == 11
+
+
+def test_the_recorded_settings_are_those_docs_calibration_states(record):
+    summary = record[0]
+    s, lad = summary["settings"], summary["ladder"]
+    assert (s["samples"], s["refine_best"], s["refine_per"], s["max_iterations"]) == (128, 4, 16, 30)
+    assert (lad["samples_per_free"], lad["rerank"], lad["rerank_simple"]) == (32, 2, 1)
+    screened = {f["name"]: f["screened"] for f in summary["families"]}
+    for f in summary["families"]:  # min(128, 32 x free) drawn, then 4 x 16 around the best
+        expect = {"uniform_mass": 6, "one_link_mass": 18}.get(f["name"], min(128, 32 * max(f["free"], 1)) + 64)
+        assert screened[f["name"]] == expect, f["name"]
