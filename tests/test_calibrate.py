@@ -166,6 +166,7 @@ def test_bad_ranges_are_named():
 SMALL = dict(dt=0.05, max_iterations=4, fine_dt=0.0, batch_variants=2)
 
 
+@pytest.mark.slow
 def test_a_variants_six_runs_equal_the_same_runs_alone():
     space = Space(scale=Range(0.5, 1.5), output_scale=Range(0.005, 0.1, log=True))  # a free amplitude, a leaf per run
     v = draw(space, 2, np.random.default_rng(3))
@@ -188,6 +189,7 @@ def test_a_variants_six_runs_equal_the_same_runs_alone():
     np.testing.assert_allclose(factors[1, 0], est.masses / jilc.paper_robot(float(v.radius[1])).masses, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_the_search_resumes_where_it_stopped():
     space, settings = Space(), Settings(samples=4, refine_best=1, refine_per=2, **SMALL)
     states = []
@@ -204,6 +206,7 @@ def _cli(args, cwd):
                           cwd=cwd, timeout=600)
 
 
+@pytest.mark.slow
 def test_cli_writes_the_calibration_files(tmp_path):
     out = tmp_path / "cal"
     proc = _cli(["calibration.samples=2", "calibration.refine_best=1", "calibration.refine_per=1",
@@ -226,6 +229,7 @@ def test_cli_writes_the_calibration_files(tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("override,key", [
     ("calibration.space.radius.low=0.5", "calibration.space.radius: the range [0.5, 0.06] is empty"),
     ("calibration.space.mass_error={low:1.0,high:1.0}", "calibration.space.target_rho: no variant"),
@@ -242,6 +246,7 @@ def test_cli_bad_input_is_one_line_before_any_run(override, key, tmp_path):
     assert not (tmp_path / "x" / "calibration.csv").exists()
 
 
+@pytest.mark.slow
 def test_the_calibration_preset_and_cfg_flags_compose(tmp_path):
     proc = _cli(["+sweeps=calibrate/placements", "--cfg", "hydra"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -251,12 +256,13 @@ def test_the_calibration_preset_and_cfg_flags_compose(tmp_path):
     assert main.returncode == 0 and "dt: 0.5" in main.stdout, main.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_an_interrupted_calibration_resumes_from_its_state_file(tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
     from jilc.app.calibration import job
-    from jilc.calibrate import run
     from jilc.app.calibration.schema import CalibrationConfig
+    from jilc.calibrate import run
 
     cfg = OmegaConf.to_container(OmegaConf.merge(OmegaConf.structured(CalibrationConfig), {
         "calibration": dict(samples=4, refine_best=1, refine_per=2, **SMALL), "progress": False,
@@ -283,6 +289,7 @@ def test_an_interrupted_calibration_resumes_from_its_state_file(tmp_path, monkey
         job.run_calibration({**cfg, "resume": True}, tmp_path / "other", "another")
 
 
+@pytest.mark.slow
 def test_the_unknowns_are_config_keys_with_effect():
     from jilc.app.experiment import build_experiment
     from jilc.app.schema import typed_config

@@ -15,7 +15,8 @@ import pytest
 
 import jilc
 from jilc.engine.batch import prepare
-from jilc.engine.loop import compile_count, pipeline_width, row_bytes
+from jilc.engine.iteration import compile_count
+from jilc.engine.planner import pipeline_width, row_bytes
 
 DT = 1e-2
 ROBOT, ESTIMATE = jilc.paper_robot(), jilc.paper_estimate()
@@ -52,6 +53,7 @@ def _assert_same(a, b, rtol=ROUNDING):
 CASE = dict(mu=0.03, eps=np.array([0.3, 0.3, 0.12]), max_iterations=11)
 
 
+@pytest.mark.slow
 def test_pipelined_batch_equals_one_trial_per_call():
     gains, algos = jilc.stack_gains(SETS), ["ilc", "bea", "co"]
     one = _run(gains, algos, pipeline=1, **CASE)
@@ -61,6 +63,7 @@ def test_pipelined_batch_equals_one_trial_per_call():
         _assert_same(_run(gains, algos, pipeline=P, **CASE), one)
 
 
+@pytest.mark.slow
 def test_a_trial_shorter_than_the_pipeline_is_run_to_its_end():
     """11 samples (N + 1 not a whole number of the pipeline's chunks) and 8 trials per
     call: the last trial needs 18 steps, more than the samples' own chunks hold."""
@@ -92,7 +95,8 @@ def test_pipeline_is_the_default_for_small_batches_only():
 
 def test_the_pipelines_chunks_keep_its_slices_of_u_at_512_bytes():
     """README: 8 steps per chunk for 8 float64 runs, 2 for 32 (4 in float32)."""
-    from jilc.engine.pipeline import SLICE_BYTES, pipeline_chunk
+    from jilc.engine.pipeline import pipeline_chunk
+    from jilc.engine.thresholds import SLICE_BYTES
 
     st = prepare(ROBOT, ESTIMATE, SETS[0], ["bea"], dt=DT).st
     st32 = prepare(ROBOT, ESTIMATE, SETS[0], ["bea"], dt=DT, dtype="float32").st
@@ -112,6 +116,7 @@ def test_the_pipelines_rows_stay_within_their_bytes():
     assert width(1, 1e-5) * row_bytes(prepare(ROBOT, ESTIMATE, SETS[0], ["bea"], dt=1e-5).st) <= 2 ** 30
 
 
+@pytest.mark.slow
 def test_pipelined_run_resumes_from_a_checkpoint_with_the_same_results():
     gains, algos = jilc.stack_gains(SETS[:2]), ["ilc", "co"]
     case = dict(CASE, eps=CASE["eps"][1:])
@@ -124,18 +129,19 @@ def test_pipelined_run_resumes_from_a_checkpoint_with_the_same_results():
         _assert_same(_run(gains, algos, pipeline=4, resume_from=state, **case), full)
 
 
+@pytest.mark.slow
 def test_the_pipeline_records_the_last_trials_so_no_rerun_is_compiled():
     """Every run's last trial was in a pipelined call, which recorded its positions (equal
     to the loop's rerun's: the tests above compare q): no measuring trial is compiled."""
-    from jilc.engine.loop import _iteration
+    from jilc.engine.iteration import batched_iteration
 
     kw = dict(dt=0.0125, max_iterations=5)  # a grid no other test compiles
-    before = _iteration._cache_size()
+    before = batched_iteration._cache_size()
     _run(jilc.stack_gains(SETS[:2]), ["bea", "co"], pipeline=4, **kw)
-    assert _iteration._cache_size() == before
+    assert batched_iteration._cache_size() == before
     # the loop (in lockstep: a run queue compiles one program per device), recording every trial
     _run(jilc.stack_gains(SETS[:2]), ["bea", "co"], pipeline=1, schedule="lockstep", **kw)
-    assert _iteration._cache_size() == before + 1
+    assert batched_iteration._cache_size() == before + 1
 
 
 def test_progress_is_reported_after_every_trial_and_nothing_recompiles():
@@ -156,6 +162,7 @@ def test_bad_pipeline_is_refused_naming_it(kw, message):
         _run(SETS[0], "bea", max_iterations=2, **kw)
 
 
+@pytest.mark.slow
 def test_a_call_that_ends_early_keeps_u_where_no_trial_reached():
     """Every trial cut near its start: the pipelined loop ends after a few chunks, and
     beyond them each run keeps the u it had (u_k, learned everywhere by the first

@@ -13,7 +13,7 @@ import pytest
 import jilc
 from jilc.bench import numpy_ref as nr
 from jilc.app import ConfigError, build_experiment
-from jilc.engine.loop import compile_count
+from jilc.engine.iteration import compile_count
 from jilc.model.paper_signals import desired
 from jilc.model.references import (PAPER_ETA3_SINES, PAPER_SINES, PAPER_WAYPOINTS, Sines, SinesDisturbance,
                                    Waypoints, load_waypoints_csv, sines, waypoints)
@@ -223,6 +223,7 @@ SET1 = jilc.paper_gains("set1")
 DT = 2e-2
 
 
+@pytest.mark.slow
 def test_waypoints_and_sines_disturbance_match_the_numpy_reference_from_the_reset_state():
     """The engine on the paper arm with the spline and a sines torque disturbance: trials
     start at q_d(0), q_d'(0) and match the NumPy reference's trials on the same signals;
