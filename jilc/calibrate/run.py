@@ -38,6 +38,8 @@ class Settings:
     seed: int = 0
     dt: float = 1e-3
     fine_dt: float = 1e-5  # the best variant is re-run at this step (0: not)
+    fine_batch_variants: int = 0  # variants per engine call at fine_dt (0: every re-ranked one in one call)
+    schedule: str | None = None  # the engine's schedule of each call (jilc.run_ilc's schedule; None: the planner's)
     eps: float = 0.3
     mu: float = 0.005
     max_iterations: int = 40  # a variant slower than this is far from the paper (its counts are <= 20)
@@ -47,6 +49,10 @@ class Settings:
         for key in ("samples", "batch_variants", "max_iterations"):
             if not (isinstance(getattr(self, key), int) and getattr(self, key) >= 1):
                 raise ValueError(f"calibration.{key}: must be an integer >= 1, got {getattr(self, key)!r}")
+        if not (isinstance(self.fine_batch_variants, int) and self.fine_batch_variants >= 0):
+            raise ValueError(f"calibration.fine_batch_variants: must be an integer >= 0, got {self.fine_batch_variants!r}")
+        if self.schedule not in (None, "lockstep", "queue"):
+            raise ValueError(f"calibration.schedule: must be null, 'lockstep' or 'queue', got {self.schedule!r}")
         for key in ("refine_best", "refine_per"):
             if not (isinstance(getattr(self, key), int) and getattr(self, key) >= 0):
                 raise ValueError(f"calibration.{key}: must be an integer >= 0, got {getattr(self, key)!r}")
@@ -94,7 +100,8 @@ def evaluate(space: Space, settings: Settings, v: Variants, *, dt: float | None 
                       max_iterations=settings.max_iterations, eps=settings.eps, mu=settings.mu,
                       bounds=(np.repeat(m.q_min, k, axis=0), np.repeat(m.q_max, k, axis=0)),
                       disturbance_scale=np.repeat(chunk.scale, k),
-                      disturbance_placement=[PLACEMENTS[i] for i in np.repeat(chunk.placement, k)])
+                      disturbance_placement=[PLACEMENTS[i] for i in np.repeat(chunk.placement, k)],
+                      schedule=settings.schedule)
         K = res.cut.shape[1]
         s = score(res.iterations.reshape(c, k), res.converged.reshape(c, k), res.cut.reshape(c, k, K),
                   res.stop_joint.reshape(c, k, K), max_iterations=settings.max_iterations,

@@ -8,6 +8,7 @@ same ``hydra.run.dir`` to continue).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from ..cli import hydra_app, tool_task
 from ...calibrate.families import family
@@ -27,8 +28,13 @@ def _calibrate(plain: dict, outdir) -> None:
                 family(name)
             except ValueError as err:
                 raise ValueError(f"ladder.{err}") from None
-        if plain["ladder"]["rerank"] < 1:
-            raise ValueError(f"ladder.rerank: must be an integer >= 1, got {plain['ladder']['rerank']!r}")
+        for key in ("rerank", "rerank_discrete"):
+            if plain["ladder"][key] < 1:
+                raise ValueError(f"ladder.{key}: must be an integer >= 1, got {plain['ladder'][key]!r}")
+        for key in ("screen", "screen_summary"):
+            path = plain["ladder"].get(key)
+            if path and not Path(path).is_file():
+                raise ValueError(f"ladder.{key}: no file {path!r}")
         run_ladder(plain, outdir)
         return
     run_calibration(plain, outdir, json.dumps(plain["calibration"], sort_keys=True))

@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from ...calibrate.families import family
-from ...calibrate.ladder import Climb, choose_default, climb_family, log_error_ratio, meets_goal, with_fine_off
-from ...calibrate.score import CLAIM_NAMES, PAPER_ITERATIONS, PAPER_RUNS, PAPER_SET1_FINAL, SCORED, within_goal
+from ...calibrate.ladder import (Climb, choose_default, log_error_ratio, meets_goal, rerank, screen_family,
+                                screen_from_record, with_fine_off)
+from ...calibrate.score import Scores, CLAIM_NAMES, PAPER_ITERATIONS, PAPER_RUNS, PAPER_SET1_FINAL, SCORED, within_goal
 from ...calibrate.space import Space
 from ...engine.batch import PLACEMENTS
 from ...results.atomic import atomic_write_text, staged_files
@@ -149,8 +150,48 @@ def _progress(name: str, stream=sys.stderr):
     return show
 
 
+PARTIAL = "calibration_rerank_partial.npz"  # the finished fine calls of a re-rank (resume=true reads it)
+
+
+def _fine_progress(outdir: Path, stream=sys.stderr):
+    def show(done, total, seconds, parts):
+        stream.write(f"re-rank at fine_dt: {done}/{total} variants, {seconds:.0f} s, "
+                     f"{done / max(seconds, 1e-9):.4f} variants per s\n")
+        stream.flush()
+        flat = {f"{k}_{name}": np.asarray(x) for k, (sc, err) in enumerate(parts)
+                for name, x in [*zip(Scores._fields, sc), ("final", err)]}
+        tmp = outdir / (PARTIAL + ".tmp.npz")
+        np.savez(tmp, calls=len(parts), **flat)
+        tmp.replace(outdir / PARTIAL)
+    return show
+
+
+def _partial(outdir: Path):
+    """The finished fine calls of an interrupted re-rank in ``outdir`` (None: none)."""
+    p = outdir / PARTIAL
+    if not p.is_file():
+        return None
+    z = np.load(p)
+    return [(Scores(*[z[f"{k}_{name}"] for name in Scores._fields]), z[f"{k}_final"]) for k in range(int(z["calls"]))]
+
+
+def _recorded_screens(lad: dict, fams, settings) -> tuple:
+    """(screens, screen seconds per family, the recording ladder's summary) of ``ladder.screen``."""
+    rows = json.loads(Path(lad["screen"]).read_text())
+    prior = json.loads(Path(lad["screen_summary"]).read_text()) if lad.get("screen_summary") else None
+    missing = [f.name for f in fams if f.name not in rows]
+    if missing:
+        raise ValueError(f"ladder.screen: {lad['screen']} has no family {missing[0]!r}")
+    seconds = {f["name"]: f["seconds"]["screen"] for f in prior["families"]} if prior else {}
+    return ([screen_from_record(rows[f.name], settings.max_iterations, settings.penalty) for f in fams],
+            [seconds.get(f.name, float("nan")) for f in fams], prior)
+
+
 def run_ladder(cfg: dict, outdir) -> dict:
-    """Climb the ladder of ``cfg["ladder"]["families"]`` with the ``calibration`` settings."""
+    """Climb the ladder of ``cfg["ladder"]["families"]`` with the ``calibration`` settings:
+    screen each family (or read ``ladder.screen``), re-rank the best of all families
+    at ``fine_dt`` pooled in one sequence of engine calls, check the held-out measures,
+    choose the default."""
     from ...plots.calibration import plot_counts, plot_ladder, plot_pairs
 
     outdir = Path(outdir)
@@ -160,49 +201,73 @@ def run_ladder(cfg: dict, outdir) -> dict:
     fams = [family(n) for n in lad["families"]]
     origin = provenance()  # the code that runs, before any file may change
     t0 = time.perf_counter()
-    climbs, records, screens, offs_of = [], [], {}, []
-    for fam in fams:
-        simple = fam.discrete or fam.relaxation
-        fam_settings = dataclasses.replace(settings, samples=min(settings.samples, lad["samples_per_free"] * max(fam.free, 1)))
-        c, offs = climb_family(fam, fam_settings, int(lad["rerank_simple"] if simple else lad["rerank"]),
-                               progress=_progress(fam.name) if cfg.get("progress", True) else None)
-        climbs.append(c)
-        offs_of.append(offs)
-        records.append(family_record(c, offs))
-        screens[fam.name] = screen_record(c)
-        b = records[-1]["best"]
-        print(f"{fam.name:<20} free {fam.free:>2}  screened {records[-1]['screened']:>4}  "
-              f"best@dt {b['coarse']['iterations']} d={b['coarse']['distance']}  "
-              f"best@fine {b['fine']['iterations']} d={b['fine']['distance']} "
-              f"claims {''.join('x' if v else '.' for v in b['fine']['claims'].values())}", flush=True)
-    wall = time.perf_counter() - t0
+    prior = None
+    if lad.get("screen"):
+        screens, screen_s, prior = _recorded_screens(lad, fams, settings)
+    else:
+        screens, screen_s = [], []
+        for fam in fams:
+            fam_settings = dataclasses.replace(
+                settings, samples=min(settings.samples, lad["samples_per_free"] * max(fam.free, 1)))
+            t = time.perf_counter()
+            screens.append(screen_family(fam, fam_settings, progress=_progress(fam.name) if cfg.get("progress", True)
+                                         else None))
+            screen_s.append(time.perf_counter() - t)
+    counts = [min(int(lad["rerank_discrete"]), len(e.reached)) if f.discrete else int(lad["rerank"])
+              for f, e in zip(fams, screens)]
+    t1 = time.perf_counter()
+    ranked = rerank(fams, screens, settings, counts, on_batch=_fine_progress(outdir),
+                    done=_partial(outdir) if cfg.get("resume") else None)
+    climbs = [c._replace(seconds=dict(c.seconds, screen=s)) for (c, _), s in zip(ranked, screen_s)]
+    offs_of = [(off, None) for _, off in ranked]
+    for k, c in enumerate(climbs):  # claim 7 at fine_dt where it can decide the goal
+        if meets_goal(c.fine_off._replace(claims=c.fine_off.claims | (np.arange(7) == 6)))[0]:
+            climbs[k], off = with_fine_off(c, settings)
+            offs_of[k] = (offs_of[k][0], off)
     k, reason = choose_default(climbs)
     if offs_of[k][1] is None:  # claim 7 of the default at fine_dt
         climbs[k], off = with_fine_off(climbs[k], settings)
         offs_of[k] = (offs_of[k][0], off)
-        records[k] = family_record(climbs[k], offs_of[k])
+    wall = time.perf_counter() - t0
+    records, screen_recs = [], {}
+    for c, offs in zip(climbs, offs_of):
+        records.append(family_record(c, offs))
+        screen_recs[c.family.name] = screen_record(c)
+        b = records[-1]["best"]
+        print(f"{c.family.name:<20} free {c.family.free:>2}  screened {records[-1]['screened']:>4}  "
+              f"best@dt {b['coarse']['iterations']} d={b['coarse']['distance']}  "
+              f"best@fine {b['fine']['iterations']} d={b['fine']['distance']} "
+              f"claims {''.join('x' if v else '.' for v in b['fine']['claims'].values())}", flush=True)
     screened = sum(r["screened"] for r in records)
+    reranked = sum(len(r["reranked"]) for r in records)
+    rerank_s = sum(r["seconds"]["rerank"] for r in records)
+    screen_total = sum(r["seconds"]["screen"] for r in records)
+    command = " ".join(["python -m jilc.calibrate", *sys.argv[1:]])
+    prov = dict(**origin, seed=settings.seed, command=command)
+    if prior is not None:  # the screen was recorded by an earlier run of the ladder
+        prov["screen"] = dict(prior["provenance"], wall_seconds=prior["wall_seconds"],
+                              settings=prior["settings"], file=lad["screen"])
     summary = dict(
-        provenance=dict(**origin, seed=settings.seed, command=" ".join(["python -m jilc.calibrate", *sys.argv[1:]])),
+        provenance=prov,
         settings=dict(cfg["calibration"], space=None), ladder={k: v for k, v in lad.items()},
         paper=dict(runs=[f"{a}_{g}" for g, a in PAPER_RUNS], iterations=PAPER_ITERATIONS.tolist(),
                    set1_final_error=PAPER_SET1_FINAL.tolist(), claims=list(CLAIM_NAMES)),
-        wall_seconds=wall, screened=screened,
-        screen_variants_per_s=screened / sum(r["seconds"]["screen"] for r in records),
-        fine_variants_per_s=sum(len(r["reranked"]) for r in records) / sum(r["seconds"]["rerank"] for r in records),
+        wall_seconds=wall, rerank_wall_seconds=time.perf_counter() - t1 if prior is not None else None,
+        screened=screened, screen_seconds=screen_total, screen_variants_per_s=screened / screen_total,
+        reranked=reranked, rerank_seconds=rerank_s, fine_variants_per_s=reranked / rerank_s,
         families=records, default=dict(family=records[k]["name"], reason=reason),
     )
     atomic_write_text(outdir / "calibration_ladder.json", json.dumps(summary, indent=1, default=str))
-    atomic_write_text(outdir / "calibration_screen.json", json.dumps(screens, separators=(",", ":")))
+    atomic_write_text(outdir / "calibration_screen.json", json.dumps(screen_recs, separators=(",", ":")))
     if cfg.get("figures", True):
         with staged_files(outdir) as stage:
-            plot_counts(screens, stage / "calibration_counts.png", family=lad.get("figure_family") or fams[-1].name)
-            plot_pairs(screens, stage / "calibration_pairs.png", family=lad.get("figure_family") or fams[-1].name)
+            plot_counts(screen_recs, stage / "calibration_counts.png", family=lad.get("figure_family") or fams[-1].name)
+            plot_pairs(screen_recs, stage / "calibration_pairs.png", family=lad.get("figure_family") or fams[-1].name)
             plot_ladder(summary, stage / "calibration_ladder.png")
     print(f"default: {reason}")
-    print(f"{screened} variants screened; ladder {wall:.0f} s; results in {outdir}")
+    print(f"{screened} variants screened, {reranked} re-ranked at fine_dt ({summary['fine_variants_per_s']:.4f} "
+          f"variants per s); ladder {wall:.0f} s; results in {outdir}")
     return summary
-
 
 
 # ----------------------------------------------------------------------------- docs tables

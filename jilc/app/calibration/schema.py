@@ -59,6 +59,8 @@ class CalibrationConf:
     seed: int = _S["seed"]
     dt: float = _S["dt"]
     fine_dt: float = _S["fine_dt"]  # the best variant is re-run at this step (0: not)
+    fine_batch_variants: int = _S["fine_batch_variants"]  # variants per engine call at fine_dt (0: all in one)
+    schedule: Optional[str] = _S["schedule"]  # each engine call's schedule: lockstep, queue (null: the planner's)
     eps: float = _S["eps"]
     mu: float = _S["mu"]
     max_iterations: int = _S["max_iterations"]
@@ -71,8 +73,10 @@ class LadderConf:
 
     enabled: bool = False  # climb the ladder instead of one search
     families: List[str] = field(default_factory=lambda: [f.name for f in FAMILIES + RELAXATIONS])
-    rerank: int = 2  # the screen's best of each family re-run at fine_dt
-    rerank_simple: int = 1  # ... of a discrete family or a relaxation
+    rerank: int = 8  # the screen's best of each continuous family re-run at fine_dt
+    rerank_discrete: int = 64  # every variant of a discrete family, up to this many, re-run at fine_dt
+    screen: Optional[str] = None  # a recorded calibration_screen.json to re-rank (null: screen afresh)
+    screen_summary: Optional[str] = None  # the ladder file that recorded it (its provenance, screen time)
     samples_per_free: int = 32  # a family's first stage draws min(samples, this x its free unknowns)
     figure_family: Optional[str] = None  # the family of the counts figure (null: the last)
 
