@@ -28,6 +28,7 @@ nav:
   - Your robot: robot.md
   - Learning laws: laws.md
   - Reproducing the paper: paper.md
+  - The calibration: calibration.md
   - Tuning and identification: tuning.md
   - Scaling out: scaling-out.md
   - Reliability: reliability.md

@@ -20,8 +20,9 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
   printed, and ``docs/results/bench.meta.json`` (the command, the commit, the machine);
 * ``tuning``: ``docs/tuning.json``, written by ``python -m jilc.tune grid=kp_lp``;
 * ``paper``: ``docs/results/paper/*.json``, the ``summary.json`` of main jobs;
-* ``calibration``: ``docs/results/calibration.json`` and ``calibration.csv.gz``, written by
-  ``python -m jilc.calibrate``;
+* ``calibration``: ``docs/results/calibration.json`` and ``calibration_screen.json``, the
+  ``calibration_ladder.json`` and ``calibration_screen.json`` of ``python -m jilc.calibrate
+  ladder.enabled=true`` (the parsimony ladder, docs/calibration.md);
 * ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``.
 
 The same module adds ``notebooks/explore.ipynb`` (outside ``docs/``) to the site, where
@@ -192,8 +193,9 @@ def _runs_by(summary: dict) -> dict:
 
 
 def paper_claims(summary: dict) -> list:
-    """The paper's five claims (docs/model.md#8-the-papers-reported-results) on a main
-    job's six paper runs, by the calibration's own scoring (``jilc.calibrate.score``)."""
+    """The paper's claims 1-6 (docs/model.md#8-the-papers-reported-results) on a main
+    job's six paper runs, by the calibration's own scoring (``jilc.calibrate.score``;
+    claim 7, which needs the runs without the disturbance, reads False)."""
     import numpy as np
 
     from jilc.calibrate.score import PAPER_RUNS, score
@@ -237,7 +239,8 @@ def paper_tables(s: dict) -> dict:
         "3. set 2 (higher feedback gains): fewer BEA cut trials, no more CO cut trials",
         "4. set 2 (lower learning gains) needs more iterations than set 1",
         "5. joint 3 causes most BEA terminations for sets 1 and 2, joint 2 for set 3",
-    ]
+        "6. set 3 (per-joint gains) needs the fewest iterations, for both",
+    ]  # claim 7 needs the runs without the disturbance: docs/calibration.md
     holds = {k: paper_claims(s[k]) for k in ("calibrated", "calibrated_fine", "first_guess")}
     word = lambda h: "holds" if h else "does not hold"  # noqa: E731
     claims = table(["claim of the paper", "calibrated, 1e-3", "calibrated, 1e-5", "first guess, 1e-3"],
@@ -322,56 +325,38 @@ def tuning_source() -> dict:
 
 # --------------------------------------------------------------------------- calibration, identification
 
-def _vector(best: dict, name: str) -> str:
-    values = [best[f"{name}_error_{j}"] for j in range(1, 4)]
-    return "(" + ", ".join(f"{v:.6g}" for v in values) + ")"
+def claim5_stats(screens: dict) -> dict:
+    """Claim 5 over every screened variant of the ladder (calibration_screen.json): how
+    many hold it, whether any of them has its six counts within +-2, and the closest."""
+    import numpy as np
 
+    from jilc.calibrate.score import GOAL_TOLERANCE, PAPER_ITERATIONS
 
-def calibration_tables(c: dict) -> dict:
-    """The best variant: its unknowns, and its counts and claims at both steps."""
-    best, fine = c["best"], c.get("fine")
-    six = [best[f"iterations_{a}_{s}"] for s in SETS for a in ("bea", "co")]
-    from jilc.calibrate.score import PAPER_ITERATIONS
-
-    paper = PAPER_ITERATIONS.tolist()  # docs/model.md#8-the-papers-reported-results
-    claims = [i + 1 for i in range(5) if next(v for k, v in best.items() if k.startswith(f"claim{i + 1}_"))]
-    rows = [
-        ["link radius (robot and estimate)", f"{best['radius']:.6g} m"],
-        ["estimate: mass factors", _vector(best, "mass")],
-        ["estimate: centre-of-mass factors", _vector(best, "com")],
-        ["estimate: inertia factors", _vector(best, "inertia")],
-        ["ρ of the estimate", f"{best['rho']:.4f}"],
-        ["CO margin", f"{best['co_margin']:.6g} rad"],
-        ["disturbance", f"{best['placement']}, × {best['scale']:.6g}"],
-        ["iterations at dt = 1e-3 (BEA/CO, sets 1–3)", f"{_pairs(six)} (paper: {_pairs(paper)})"],
-        ["Σ \\|jilc − paper\\|, claims held", f"{best['distance']}, claims {', '.join(map(str, claims))}"],
-    ]
-    if fine:
-        held = [str(i + 1) for i, h in enumerate(fine["claims"]) if h]
-        rows.append([f"re-run at dt = {fine['dt']:g}",
-                     f"{_pairs(fine['iterations'])}; Σ {fine['distance']}, claims {', '.join(held)}"])
-    return dict(best=table(["unknown", "best variant"], rows))
-
-
-def claim5_set3(rows: list) -> dict:
-    """What stands in the way of claim 5 for set 3, from every variant of the
-    calibration (calibration.csv): how many make joint 2 the main cause of set 3's BEA
-    cuts, how many of those hold all five claims, and how far those are from the paper."""
-    joint2 = [r for r in rows if int(r["bea_main_joint_set3"]) == 2]
-    all5 = [r for r in joint2 if int(r["claims_held"]) == 5]
-    return dict(variants=len(rows), joint2=len(joint2), joint2_all_claims=len(all5),
-                all_claims_min_bea3=min((int(r["iterations_bea_set3"]) for r in all5), default=None),
-                all_claims_min_distance=min((int(r["distance"]) for r in all5), default=None))
+    held, within, closest = 0, 0, (None, None)
+    for name, s in screens.items():
+        claim5 = np.asarray(s["claims"], bool)[:, 4]
+        near = np.abs(np.asarray(s["iterations"]) - PAPER_ITERATIONS).max(axis=1) <= GOAL_TOLERANCE
+        held, within = held + int(claim5.sum()), within + int((claim5 & near).sum())
+        if claim5.any():
+            d = int(np.asarray(s["distance"])[claim5].min())
+            if closest[0] is None or d < closest[0]:
+                closest = (d, name)
+    return dict(screened=sum(len(s["distance"]) for s in screens.values()), held=held, within=within,
+                closest=closest[0], closest_family=closest[1])
 
 
 def calibration_source() -> dict:
-    import csv
-    import gzip
+    """The parsimony ladder's record (docs/results/calibration.json) and its screen
+    (calibration_screen.json): the tables of :func:`jilc.app.calibration.ladder.markdown_tables`
+    and ``ranges_table``, claim 5's statistics, and the default's family record."""
+    from jilc.app.calibration.ladder import markdown_tables, ranges_table
 
     c = _read(RESULTS / "calibration.json")
-    with gzip.open(RESULTS / "calibration.csv.gz", "rt") as f:  # the job's calibration.csv, gzipped
-        rows = list(csv.DictReader(f))
-    return {**c, "tables": calibration_tables(c), "claim5_set3": claim5_set3(rows)}
+    screens = _read(RESULTS / "calibration_screen.json")
+    by = {f["name"]: f for f in c["families"]}
+    tables = dict(markdown_tables(c), ranges=ranges_table(screens))
+    return {**c, "tables": tables, "claim5": claim5_stats(screens), "by_family": by,
+            "chosen": by[c["default"]["family"]]}
 
 
 IDENTIFICATION_FILES = {  # key -> (file, the row's label)

@@ -375,22 +375,23 @@ def test_the_committed_bench_is_a_bench_run_and_renders():
 
 
 def test_the_committed_calibration_is_the_calibrated_model():
+    """docs/paper.md: the ladder's default (docs/results/calibration.json) is
+    jilc/model/calibrated.py's model, and its recorded counts at both steps are those of
+    the committed main jobs at dt = 1e-3 and 1e-5."""
     from jilc.model.calibrated import CALIBRATED
 
-    best = json.loads((RESULTS / "calibration.json").read_text())["best"]
-
-    def same(x, y, rel):
-        return math.isclose(x, y, rel_tol=rel)
-
-    digits = 5e-6  # the code holds 6 significant digits of the draw
-    assert same(best["radius"], CALIBRATED["radius"], digits) and same(best["co_margin"], CALIBRATED["co_margin"], digits)
-    assert same(best["scale"], CALIBRATED["disturbance_scale"], digits)
-    assert best["placement"] == CALIBRATED["disturbance_placement"]
-    for name in ("mass", "com", "inertia"):  # each scaled to rho = 0.9282 by a numerical search
+    summary = json.loads((RESULTS / "calibration.json").read_text())
+    best = next(f for f in summary["families"] if f["name"] == summary["default"]["family"])["best"]
+    assert math.isclose(best["radius"], CALIBRATED["radius"], rel_tol=1e-5)
+    assert math.isclose(best["co_margin"], CALIBRATED["co_margin"], rel_tol=1e-5)
+    assert best["scale"] == CALIBRATED["disturbance_scale"] and best["placement"] == CALIBRATED["disturbance_placement"]
+    for name in ("mass", "com", "inertia"):
         for j, want in enumerate(CALIBRATED[f"{name}_scale"]):
-            assert same(best[f"{name}_error_{j + 1}"], want, 1e-4), (name, j)
-    assert [best[f"iterations_{a}_{s}"] for s in ("set1", "set2", "set3") for a in ("bea", "co")] == \
-        [17, 13, 18, 16, 13, 8]  # the main job's counts (tests/test_paper.py)
+            assert math.isclose(best[f"{name}_{j + 1}"], want, rel_tol=1e-5), (name, j)
+    for step, file in (("coarse", "calibrated_dt1e-3.json"), ("fine", "calibrated_dt1e-5.json")):
+        runs = {(r["gain_set"], r["algorithm"]): r for r in json.loads((RESULTS / "paper" / file).read_text())["runs"]}
+        got = [runs[(s, a)]["iterations"] for s in ("set1", "set2", "set3") for a in ("bea", "co")]
+        assert got == best[step]["iterations"], step
 
 
 def test_the_committed_identifications_are_what_the_page_says():

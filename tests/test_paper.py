@@ -27,6 +27,8 @@ MU = 0.005  # the paper's accuracy goal (3.6) (the default)
 README_ITERATIONS = {"set1": (18, 12), "set2": (24, 20), "set3": (26, 24)}
 README_CUT_TRIALS = {"set1": (10, 2), "set2": (8, 2), "set3": (11, 4)}
 RESULT = Path(__file__).resolve().parent.parent / "docs" / "results" / "calibration.json"
+SUMMARIES = RESULT.parent / "paper"  # the main jobs' summary.json that docs/paper.md renders
+PRINTED = "{:.2e}"  # the console's format: three significant figures
 
 
 @pytest.fixture(scope="module")
@@ -204,15 +206,15 @@ def test_the_defaults_final_errors_at_1e3_are_below_mu_and_near_the_papers(calib
     assert (np.abs(np.log10(final / PAPER_SET1_FINAL)) < 1.0).all(), final.tolist()
 
 
-def test_docs_calibration_prints_the_result_files_tables(record):
-    """docs/calibration.md's tables are those the result file gives (markdown_tables)."""
-    from jilc.app.calibration.ladder import markdown_tables, ranges_table
+def test_docs_calibration_renders_the_result_files_tables(record):
+    """docs/calibration.md renders each table of the result file (docs/hooks.py:
+    markdown_tables of calibration.json, ranges_table of calibration_screen.json)."""
+    from jilc.app.calibration.ladder import markdown_tables
 
     doc = (RESULT.parent.parent / "calibration.md").read_text()
-    for name, table in markdown_tables(record[0]).items():
-        assert table in doc, name
+    for name in [*markdown_tables(record[0]), "ranges"]:
+        assert "{{ calibration.tables.%s }}" % name in doc, name
     screens = json.loads((RESULT.parent / "calibration_screen.json").read_text())
-    assert ranges_table(screens) in doc
     assert [f["name"] for f in record[0]["families"]] == list(screens)
     for f in record[0]["families"]:  # the screen file holds every screened variant
         assert len(screens[f["name"]]["distance"]) == f["screened"]
@@ -243,3 +245,44 @@ def test_the_recorded_settings_are_those_docs_calibration_states(record):
     for f in summary["families"]:  # min(128, 32 x free) drawn, then 4 x 16 around the best
         expect = {"uniform_mass": 6, "one_link_mass": 18}.get(f["name"], min(128, 32 * max(f["free"], 1)) + 64)
         assert screened[f["name"]] == expect, f["name"]
+
+
+# --- the committed summaries that docs/paper.md renders --------------------------------
+
+
+def _summary(name: str) -> dict:
+    """(gain set, algorithm) -> the run's record in the committed summary.json ``name``."""
+    runs = json.loads((SUMMARIES / name).read_text())["runs"]
+    return {(r["gain_set"], r["algorithm"]): r for r in runs}
+
+
+def _agrees_with(result, runs: dict):
+    for b, (s, a) in enumerate((s, a) for s in SETS for a in ("bea", "co")):
+        r = runs[(s, a)]
+        assert (r["iterations"], r["cut_trials"], r["converged"]) == (
+            int(result.iterations[b]), int(result.cut_trials[b]), bool(result.converged[b])), (s, a)
+        assert [PRINTED.format(x) for x in r["final_max_abs_error"]] == \
+            [PRINTED.format(x) for x in result.final_max_abs_error[b]], (s, a)
+
+
+def test_the_committed_first_guess_summary_is_this_run(paper):
+    _agrees_with(paper, _summary("first_guess_dt1e-3.json"))
+
+
+def test_the_committed_main_job_summary_is_the_defaults_runs(calibrated):
+    _agrees_with(calibrated[0], _summary("calibrated_dt1e-3.json"))
+
+
+def test_the_committed_all_algorithms_summary_has_the_main_jobs_bea_and_co(calibrated):
+    runs = _summary("algorithm_all_dt1e-3.json")
+    _agrees_with(calibrated[0], {k: v for k, v in runs.items() if k[1] != "ilc"})
+    assert {a for _, a in runs} == {"bea", "co", "ilc"}
+
+
+def test_the_committed_fine_main_job_has_the_recorded_counts_at_1e5(record):
+    """The main job at sim.dt=1e-5 (not re-run here: minutes) is the default's record at 1e-5."""
+    runs = _summary("calibrated_dt1e-5.json")
+    fine = record[1]["best"]["fine"]
+    got = [runs[(s, a)]["iterations"] for s in SETS for a in ("bea", "co")]
+    assert got == fine["iterations"]
+    assert [runs[(s, a)]["cut_trials"] for s in SETS for a in ("bea", "co")] == fine["cut_trials"]

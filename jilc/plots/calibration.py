@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from matplotlib.ticker import NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
 from ._common import _new_figure, _save
 
@@ -62,13 +62,13 @@ def _free_columns(screen: dict) -> list:
 
 
 def _bands(x, y, log: bool, bins: int = 6):
-    """Bin centres and the 10/50/90 % quantiles of y in quantile bins of x."""
+    """Bin centres, the 10/50/90 % quantiles of y in quantile bins of x, and the bins' edges."""
     edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
     which = np.clip(np.digitize(x, edges[1:-1]), 0, edges.size - 2)
     mid = np.sqrt(edges[1:] * edges[:-1]) if log else 0.5 * (edges[1:] + edges[:-1])
     q = np.array([np.quantile(y[which == b], (0.1, 0.5, 0.9)) if np.any(which == b) else (np.nan,) * 3
                   for b in range(mid.size)])
-    return mid, q
+    return mid, q, edges
 
 
 def plot_counts(screens: dict, path, family: str, paper=(19, 13, 20, 16, 13, 9)):
@@ -102,11 +102,15 @@ def plot_counts(screens: dict, path, family: str, paper=(19, 13, 20, 16, 13, 9))
             ax.axhline(paper[k], color="tab:green", lw=0.8)
             ax.scatter(x, y, s=3, alpha=0.35, color="k", lw=0)
             if x.size >= 20:
-                mid, q = _bands(x, y, log)
-                ax.fill_between(mid, q[:, 0], q[:, 2], color="tab:blue", alpha=0.25, lw=0)
-                ax.plot(mid, q[:, 1], color="tab:blue", lw=1)
+                mid, q, edges = _bands(x, y, log)
+                for b in range(mid.size):  # each quantile bin its own box: no line across bins
+                    ax.fill_between(edges[b:b + 2], q[b, 0], q[b, 2], color="tab:blue", alpha=0.25, lw=0)
+                ax.plot(mid, q[:, 1], "_", color="tab:blue", ms=8, mew=1.5)
             if log:
                 ax.set_xscale("log")
+                narrow = x.max() < 4 * x.min()  # under a factor 4: ticks evenly spaced in value
+                ax.xaxis.set_major_locator(MaxNLocator(4) if narrow else LogLocator(subs=(1.0, 2.0, 5.0)))
+                ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
                 ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_ylim(0, min(float(its.max()) + 2, 42))
             ax.tick_params(labelsize=6)
@@ -115,7 +119,7 @@ def plot_counts(screens: dict, path, family: str, paper=(19, 13, 20, 16, 13, 9))
             if k == 0:
                 ax.set_ylabel(name, fontsize=8)
     fig.suptitle(f"{family}: iterations against each free unknown ({int(ok.sum())} variants; green: the paper's "
-                 f"count +-{GOAL}; blue: 10-90 % band and median)", fontsize=9)
+                 f"count +-{GOAL}; blue: per quantile bin of the unknown, its 10-90 % band and median)", fontsize=9)
     return _save(fig, path)
 
 

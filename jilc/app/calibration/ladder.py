@@ -330,11 +330,17 @@ def markdown_tables(summary: dict) -> dict:
         errors.append(f"| {algo}: jilc (paper) | " + " | ".join(
             f"{b['set1_final_error'][a][j]:.2e} ({summary['paper']['set1_final_error'][a][j]:.2e})" for j in range(3)) + " |")
         errors.append(f"| {algo}: log10 ratio | " + " | ".join(f"{ratio[a][j]:+.2f}" for j in range(3)) + " |")
-    run = ["| wall time | variants screened at 1e-3 | screen, variants per s | re-ranked at 1e-5 | re-rank, variants per s | seed | commit |",
-           "|---|---|---|---|---|---|---|",
-           f"| {summary['wall_seconds']:,.0f} s | {summary['screened']:,} | {summary['screen_variants_per_s']:.2f} | "
-           f"{sum(len(f['reranked']) for f in fams)} | {summary['fine_variants_per_s']:.4f} | "
-           f"{summary['provenance']['seed']} | `{summary['provenance']['commit'][:10]}` |"]
+    prov = summary["provenance"]
+    screen = prov.get("screen", prov)  # the run that screened (an earlier one where the screen was read)
+    screen_wall = screen.get("wall_seconds", summary["wall_seconds"])
+    rerank_wall = summary.get("rerank_wall_seconds") or summary["wall_seconds"]
+    per_call = summary["settings"].get("fine_batch_variants") or sum(len(f["reranked"]) for f in fams)
+    run = ["| stage | variants | variants per engine call | wall time | variants per s | commit |",
+           "|---|---|---|---|---|---|",
+           f"| screen at dt = 1e-3 | {summary['screened']:,} | {screen.get('settings', summary['settings'])['batch_variants']} | "
+           f"{screen_wall:,.0f} s | {summary['screen_variants_per_s']:.2f} | `{screen['commit'][:10]}` |",
+           f"| re-rank at dt = 1e-5 (and 1e-3) | {sum(len(f['reranked']) for f in fams)} | {per_call} | "
+           f"{rerank_wall:,.0f} s | {summary['fine_variants_per_s']:.4f} | `{prov['commit'][:10]}` |"]
     return dict(run="\n".join(run), ladder="\n".join(rows), default="\n".join(default),
                 claims="\n".join(claims), errors="\n".join(errors))
 
