@@ -181,7 +181,6 @@ def bench_source() -> dict:
 
 PAPER_FILES = {  # key -> the main job it is the summary.json of (docs/results/README.md)
     "calibrated": "calibrated_dt1e-3.json",
-    "calibrated_fine": "calibrated_dt1e-5.json",
     "first_guess": "first_guess_dt1e-3.json",
     "all_algorithms": "algorithm_all_dt1e-3.json",
 }
@@ -215,9 +214,21 @@ def paper_claims(summary: dict) -> list:
     return [bool(c) for c in score(iters, conv, cut, joints, max_iterations=max_it).claims[0]]
 
 
-def paper_tables(s: dict) -> dict:
-    """The pages' tables of the main jobs' summaries."""
+def _fine_runs(calibration: dict) -> dict:
+    """The default's six runs at dt = 1e-5 as the ladder recorded them (the same runs as
+    ``python -m jilc sim.dt=1e-5``): (gain set, algorithm) -> iterations, cut trials."""
+    from jilc.calibrate.score import PAPER_RUNS
+
+    fine = calibration["chosen"]["best"]["fine"]
+    return {run: dict(iterations=fine["iterations"][b], cut_trials=fine["cut_trials"][b])
+            for b, run in enumerate(PAPER_RUNS)}
+
+
+def paper_tables(s: dict, calibration: dict) -> dict:
+    """The pages' tables of the main jobs' summaries (the dt = 1e-5 column: the ladder's
+    record of the default, docs/results/calibration.json)."""
     by = {k: _runs_by(v) for k, v in s.items()}
+    by["calibrated_fine"] = _fine_runs(calibration)
     rows = []
     dist = {k: 0 for k in ("calibrated", "calibrated_fine", "first_guess")}
     for gset, eq in zip(SETS, ("(3.8)", "(3.11)", "(3.12)")):
@@ -241,7 +252,8 @@ def paper_tables(s: dict) -> dict:
         "5. joint 3 causes most BEA terminations for sets 1 and 2, joint 2 for set 3",
         "6. set 3 (per-joint gains) needs the fewest iterations, for both",
     ]  # claim 7 needs the runs without the disturbance: docs/calibration.md
-    holds = {k: paper_claims(s[k]) for k in ("calibrated", "calibrated_fine", "first_guess")}
+    holds = {k: paper_claims(s[k]) for k in ("calibrated", "first_guess")}
+    holds["calibrated_fine"] = list(calibration["chosen"]["best"]["fine"]["claims"].values())
     word = lambda h: "holds" if h else "does not hold"  # noqa: E731
     claims = table(["claim of the paper", "calibrated, 1e-3", "calibrated, 1e-5", "first guess, 1e-3"],
                    [[c] + [word(holds[k][i]) for k in ("calibrated", "calibrated_fine", "first_guess")]
@@ -284,7 +296,7 @@ def console(summary: dict) -> str:
 def paper_source() -> dict:
     s = {k: _read(RESULTS / "paper" / f) for k, f in PAPER_FILES.items()}
     out = dict(s)
-    out["tables"] = paper_tables(s)
+    out["tables"] = paper_tables(s, calibration_source())
     out["console"] = {k: console(v) for k, v in s.items()}
     cal = _runs_by(s["calibrated"])
     out["set1_final"] = {a: ", ".join(f"{x:.2e}" for x in cal[("set1", a)]["final_max_abs_error"])

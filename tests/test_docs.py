@@ -376,8 +376,8 @@ def test_the_committed_bench_is_a_bench_run_and_renders():
 
 def test_the_committed_calibration_is_the_calibrated_model():
     """docs/paper.md: the ladder's default (docs/results/calibration.json) is
-    jilc/model/calibrated.py's model, and its recorded counts at both steps are those of
-    the committed main jobs at dt = 1e-3 and 1e-5."""
+    jilc/model/calibrated.py's model, and its recorded counts at dt = 1e-3 are those of
+    the committed main job (the page's 1e-5 column is the record's own)."""
     from jilc.model.calibrated import CALIBRATED
 
     summary = json.loads((RESULTS / "calibration.json").read_text())
@@ -388,7 +388,7 @@ def test_the_committed_calibration_is_the_calibrated_model():
     for name in ("mass", "com", "inertia"):
         for j, want in enumerate(CALIBRATED[f"{name}_scale"]):
             assert math.isclose(best[f"{name}_{j + 1}"], want, rel_tol=1e-5), (name, j)
-    for step, file in (("coarse", "calibrated_dt1e-3.json"), ("fine", "calibrated_dt1e-5.json")):
+    for step, file in (("coarse", "calibrated_dt1e-3.json"),):
         runs = {(r["gain_set"], r["algorithm"]): r for r in json.loads((RESULTS / "paper" / file).read_text())["runs"]}
         got = [runs[(s, a)]["iterations"] for s in ("set1", "set2", "set3") for a in ("bea", "co")]
         assert got == best[step]["iterations"], step
@@ -420,7 +420,7 @@ def test_plain_ilc_needs_no_more_iterations_than_the_constrained_algorithms():
 
 def test_every_committed_job_names_its_file():
     jobs = json.loads((RESULTS / "jobs.json").read_text())
-    assert {"calibrated", "calibrated_fine", "first_guess", "all_algorithms", "calibration"} <= set(jobs)
+    assert {"calibrated", "first_guess", "all_algorithms", "calibration"} <= set(jobs)
     for key, job in jobs.items():
         assert (RESULTS / job["file"]).is_file(), key
         assert job["command"].startswith("python -m jilc"), key

@@ -156,6 +156,16 @@ def test_the_result_file_records_its_provenance(record):
         assert f["best"]["fine"]["iterations"] == f["reranked"][0]["fine"]["iterations"]
     assert summary["settings"]["dt"] == 1e-3 and summary["settings"]["fine_dt"] == 1e-5
     assert not default["relaxation"]
+    screen = prov["screen"]  # the screen was recorded by an earlier run: its own provenance
+    assert len(screen["commit"]) == 40 and screen["seed"] == prov["seed"] and screen["settings"]["dt"] == 1e-3
+    lad = summary["ladder"]
+    for f in summary["families"]:  # each family's best of the screen re-ranked, as many as the settings say
+        want = min(lad["rerank_discrete"], f["screened"]) if f["name"] in ("uniform_mass", "one_link_mass") \
+            else lad["rerank"]
+        assert len(f["reranked"]) == want, f["name"]
+        assert sorted(r["screen_rank"] for r in f["reranked"]) == list(range(want)), f["name"]
+    assert summary["reranked"] == sum(len(f["reranked"]) for f in summary["families"])
+    assert summary["fine_variants_per_s"] == pytest.approx(summary["reranked"] / summary["rerank_seconds"])
 
 
 def test_calibrated_py_is_the_result_files_default(record):
@@ -233,14 +243,19 @@ def test_no_screened_variant_holds_claim_5_within_two(record):
         if claim5.any():
             closest[name] = int(np.asarray(s["distance"])[claim5].min())
     assert held == 30 and min(closest.values()) == 14 and closest["radius"] == 14
-    assert sum(len(f["reranked"]) for f in record[0]["families"]) == 11
+    import sys
+
+    sys.path.insert(0, str(RESULT.parents[1]))  # docs/hooks.py renders these numbers
+    from hooks import claim5_stats
+
+    assert claim5_stats(screens) == dict(screened=920, held=30, within=0, closest=14, closest_family="radius")
 
 
 def test_the_recorded_settings_are_those_docs_calibration_states(record):
     summary = record[0]
-    s, lad = summary["settings"], summary["ladder"]
+    s, lad = summary["provenance"]["screen"]["settings"], summary["ladder"]  # the screen's settings
     assert (s["samples"], s["refine_best"], s["refine_per"], s["max_iterations"]) == (128, 4, 16, 30)
-    assert (lad["samples_per_free"], lad["rerank"], lad["rerank_simple"]) == (32, 2, 1)
+    assert summary["settings"]["max_iterations"] == 30 and lad["samples_per_free"] == 32
     screened = {f["name"]: f["screened"] for f in summary["families"]}
     for f in summary["families"]:  # min(128, 32 x free) drawn, then 4 x 16 around the best
         expect = {"uniform_mass": 6, "one_link_mass": 18}.get(f["name"], min(128, 32 * max(f["free"], 1)) + 64)
@@ -277,12 +292,3 @@ def test_the_committed_all_algorithms_summary_has_the_main_jobs_bea_and_co(calib
     runs = _summary("algorithm_all_dt1e-3.json")
     _agrees_with(calibrated[0], {k: v for k, v in runs.items() if k[1] != "ilc"})
     assert {a for _, a in runs} == {"bea", "co", "ilc"}
-
-
-def test_the_committed_fine_main_job_has_the_recorded_counts_at_1e5(record):
-    """The main job at sim.dt=1e-5 (not re-run here: minutes) is the default's record at 1e-5."""
-    runs = _summary("calibrated_dt1e-5.json")
-    fine = record[1]["best"]["fine"]
-    got = [runs[(s, a)]["iterations"] for s in SETS for a in ("bea", "co")]
-    assert got == fine["iterations"]
-    assert [runs[(s, a)]["cut_trials"] for s in SETS for a in ("bea", "co")] == fine["cut_trials"]

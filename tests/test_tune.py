@@ -164,8 +164,21 @@ def test_the_committed_preset_runs_as_it_is_and_is_the_tuned_set():
 
 
 @pytest.mark.slow
+def _tuned_model() -> list:
+    """Overrides of the model docs/tuning.json was tuned and checked on (its config)."""
+    c = TUNING["config"]
+    lst = lambda v: "[" + ",".join(repr(float(x)) for x in v) + "]"  # noqa: E731
+    return [f"robot.radius={c['robot']['radius']!r}", f"estimate.radius={c['estimate']['radius']!r}",
+            f"estimate.mass_scale={lst(c['estimate']['mass_scale'])}",
+            f"estimate.com_scale={lst(c['estimate']['com_scale'])}",
+            f"estimate.inertia_scale={lst(c['estimate']['inertia_scale'])}",
+            f"disturbance.scale={c['disturbance']['scale']!r}",
+            f"disturbance.placement={c['disturbance']['placement']}", f"ilc.co_margin={c['ilc']['co_margin']!r}"]
+
+
 def test_the_committed_tuned_gains_give_the_readme_counts_on_the_nominal_robot():
-    exp = build_experiment(_main_compose(["gains=tuned", "gain_sets=[tuned]"]))
+    """On the model of docs/tuning.json's config (the file records it; docs/tuning.md names it)."""
+    exp = build_experiment(_main_compose(["gains=tuned", "gain_sets=[tuned]", *_tuned_model()]))
     assert TUNING["engine"]["dt"] == exp.kwargs["dt"]
     res = jilc.run_ilc(exp.robot, exp.estimate, exp.gains, list(exp.algorithms), **exp.kwargs)
     verdict = {r["algorithm"]: r for r in TUNING["verdict"] if r["set"] == "tuned"}

@@ -102,7 +102,8 @@ def screen_from_record(rows: dict, max_iterations: int, penalty: float = 5.0) ->
     return Evaluation(v, np.full(V, np.nan), np.asarray(rows["reached"], bool), s, np.ones(V, int), f)
 
 
-def rerank(fams, screens, settings: Settings, counts, *, on_batch: Callable | None = None, done=None) -> list:
+def rerank(fams, screens, settings: Settings, counts, *, on_batch: Callable | None = None, done=None,
+           done_seconds: float = 0.0) -> list:
     """Re-run the ``counts[i]`` best of each screen ``screens[i]`` at ``settings.fine_dt``
     (and at ``settings.dt``, with this code) pooled in one sequence of engine calls of
     ``settings.fine_batch_variants`` variants (0: all in one), rank each family's at the
@@ -116,6 +117,7 @@ def rerank(fams, screens, settings: Settings, counts, *, on_batch: Callable | No
       on_batch: called as on_batch(done, total, seconds, parts) after each fine engine
         call; ``parts`` the (Scores, (v, 6, n) final max |e|) of each call so far.
       done: such ``parts`` of an interrupted re-rank of the same variants (not run again).
+      done_seconds: the fine seconds those took (counted in the re-rank's time).
 
     Returns:
       list of (Climb, the best's scores with the disturbance off at settings.dt); the
@@ -140,7 +142,7 @@ def rerank(fams, screens, settings: Settings, counts, *, on_batch: Callable | No
                                         dt=settings.fine_dt)
         parts.append((sc, np.concatenate([r.final_max_abs_error for r in results]).reshape(len(sc.score), 6, -1)))
         if on_batch is not None:
-            on_batch(min(start + size, len(go)), len(go), time.perf_counter() - t1, parts)
+            on_batch(min(start + size, len(go)), len(go), time.perf_counter() - t1 + done_seconds, parts)
     fine_go = Scores(*[np.concatenate(x)[: len(go)] for x in zip(*[p[0] for p in parts])])
     final_go = np.concatenate([p[1] for p in parts])[: len(go)]
     back = np.argsort(go)
@@ -157,7 +159,7 @@ def rerank(fams, screens, settings: Settings, counts, *, on_batch: Callable | No
         climbs.append(Climb(fam, e, o, t[at_fine], _take(f, at_fine), None, _take(f, at_fine[:1]),
                             final[mine[at_fine[0]], 0:2], {}))
         bests.append(int(t[at_fine[0]]))
-    share = (t1 - t0 + t2 - t1) / max(len(owner), 1)
+    share = (t2 - t0 + done_seconds) / max(len(owner), 1)
     # held out at settings.dt: the bests' six runs with the disturbance off, pooled
     one = Variants.concat([final_variants(c.screen).take([b]) for c, b in zip(climbs, bests)])
     on = Scores(*[np.concatenate(x) for x in zip(*[_take(c.screen.scores, [b]) for c, b in zip(climbs, bests)])])

@@ -161,18 +161,25 @@ def _fine_progress(outdir: Path, stream=sys.stderr):
         flat = {f"{k}_{name}": np.asarray(x) for k, (sc, err) in enumerate(parts)
                 for name, x in [*zip(Scores._fields, sc), ("final", err)]}
         tmp = outdir / (PARTIAL + ".tmp.npz")
-        np.savez(tmp, calls=len(parts), **flat)
+        np.savez(tmp, calls=len(parts), seconds=seconds, **flat)
         tmp.replace(outdir / PARTIAL)
     return show
 
 
-def _partial(outdir: Path):
-    """The finished fine calls of an interrupted re-rank in ``outdir`` (None: none)."""
+def _partial(outdir: Path, given_seconds) -> tuple:
+    """(the finished fine calls of an interrupted re-rank in ``outdir``, the seconds they
+    took): (None, 0) where there are none. The seconds are the file's, else
+    ``ladder.done_seconds`` (a partial file written without them)."""
     p = outdir / PARTIAL
     if not p.is_file():
-        return None
+        return None, 0.0
     z = np.load(p)
-    return [(Scores(*[z[f"{k}_{name}"] for name in Scores._fields]), z[f"{k}_final"]) for k in range(int(z["calls"]))]
+    parts = [(Scores(*[z[f"{k}_{name}"] for name in Scores._fields]), z[f"{k}_final"]) for k in range(int(z["calls"]))]
+    if "seconds" in z.files:
+        return parts, float(z["seconds"])
+    if given_seconds is None:
+        raise ValueError(f"ladder.done_seconds: {p} records no time; give the fine seconds of its calls")
+    return parts, float(given_seconds)
 
 
 def _recorded_screens(lad: dict, fams, settings) -> tuple:
@@ -185,6 +192,14 @@ def _recorded_screens(lad: dict, fams, settings) -> tuple:
     seconds = {f["name"]: f["seconds"]["screen"] for f in prior["families"]} if prior else {}
     return ([screen_from_record(rows[f.name], settings.max_iterations, settings.penalty) for f in fams],
             [seconds.get(f.name, float("nan")) for f in fams], prior)
+
+
+def pairs_family(screens: dict) -> str:
+    """The family of the pairs figure: most screened variants that meet the goal at the
+    screen's step but for claim 5 (ties: the later, freer family)."""
+    from ...plots.calibration import _goal
+
+    return max(reversed(list(screens)), key=lambda f: int(_goal(screens[f], skip=(4,)).sum()))
 
 
 def run_ladder(cfg: dict, outdir) -> dict:
@@ -216,8 +231,9 @@ def run_ladder(cfg: dict, outdir) -> dict:
     counts = [min(int(lad["rerank_discrete"]), len(e.reached)) if f.discrete else int(lad["rerank"])
               for f, e in zip(fams, screens)]
     t1 = time.perf_counter()
-    ranked = rerank(fams, screens, settings, counts, on_batch=_fine_progress(outdir),
-                    done=_partial(outdir) if cfg.get("resume") else None)
+    done, done_seconds = _partial(outdir, lad.get("done_seconds")) if cfg.get("resume") else (None, 0.0)
+    ranked = rerank(fams, screens, settings, counts, on_batch=_fine_progress(outdir), done=done,
+                    done_seconds=done_seconds)
     climbs = [c._replace(seconds=dict(c.seconds, screen=s)) for (c, _), s in zip(ranked, screen_s)]
     offs_of = [(off, None) for _, off in ranked]
     for k, c in enumerate(climbs):  # claim 7 at fine_dt where it can decide the goal
@@ -252,17 +268,19 @@ def run_ladder(cfg: dict, outdir) -> dict:
         settings=dict(cfg["calibration"], space=None), ladder={k: v for k, v in lad.items()},
         paper=dict(runs=[f"{a}_{g}" for g, a in PAPER_RUNS], iterations=PAPER_ITERATIONS.tolist(),
                    set1_final_error=PAPER_SET1_FINAL.tolist(), claims=list(CLAIM_NAMES)),
-        wall_seconds=wall, rerank_wall_seconds=time.perf_counter() - t1 if prior is not None else None,
+        wall_seconds=wall, rerank_wall_seconds=time.perf_counter() - t1 + done_seconds if prior is not None else None,
         screened=screened, screen_seconds=screen_total, screen_variants_per_s=screened / screen_total,
         reranked=reranked, rerank_seconds=rerank_s, fine_variants_per_s=reranked / rerank_s,
+        resumed=dict(fine_calls=len(done), fine_seconds=done_seconds) if done else None,
         families=records, default=dict(family=records[k]["name"], reason=reason),
     )
     atomic_write_text(outdir / "calibration_ladder.json", json.dumps(summary, indent=1, default=str))
     atomic_write_text(outdir / "calibration_screen.json", json.dumps(screen_recs, separators=(",", ":")))
     if cfg.get("figures", True):
         with staged_files(outdir) as stage:
-            plot_counts(screen_recs, stage / "calibration_counts.png", family=lad.get("figure_family") or fams[-1].name)
-            plot_pairs(screen_recs, stage / "calibration_pairs.png", family=lad.get("figure_family") or fams[-1].name)
+            plain = [f.name for f in fams if not f.relaxation] or [fams[-1].name]
+            plot_counts(screen_recs, stage / "calibration_counts.png", family=lad.get("figure_family") or plain[-1])
+            plot_pairs(screen_recs, stage / "calibration_pairs.png", family=lad.get("figure_family") or pairs_family(screen_recs))
             plot_ladder(summary, stage / "calibration_ladder.png")
     print(f"default: {reason}")
     print(f"{screened} variants screened, {reranked} re-ranked at fine_dt ({summary['fine_variants_per_s']:.4f} "

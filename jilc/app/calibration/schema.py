@@ -77,8 +77,9 @@ class LadderConf:
     rerank_discrete: int = 64  # every variant of a discrete family, up to this many, re-run at fine_dt
     screen: Optional[str] = None  # a recorded calibration_screen.json to re-rank (null: screen afresh)
     screen_summary: Optional[str] = None  # the ladder file that recorded it (its provenance, screen time)
+    done_seconds: Optional[float] = None  # resume=true: the fine seconds of finished calls whose file lacks them
     samples_per_free: int = 32  # a family's first stage draws min(samples, this x its free unknowns)
-    figure_family: Optional[str] = None  # the family of the counts figure (null: the last)
+    figure_family: Optional[str] = None  # the family of both figures (null: counts the last non-relaxed, pairs pairs_family)
 
 
 @dataclass
