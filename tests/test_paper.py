@@ -292,3 +292,34 @@ def test_the_committed_all_algorithms_summary_has_the_main_jobs_bea_and_co(calib
     runs = _summary("algorithm_all_dt1e-3.json")
     _agrees_with(calibrated[0], {k: v for k, v in runs.items() if k[1] != "ilc"})
     assert {a for _, a in runs} == {"bea", "co", "ilc"}
+
+
+def test_the_pages_reading_of_the_ladder(record):
+    """docs/calibration.md, "Results": what each family's best at 1e-5 holds and fails."""
+    summary, default = record
+    fams = {f["name"]: f for f in summary["families"]}
+    failed = {n: {k + 1 for k, v in enumerate(f["best"]["fine"]["claims"].values()) if v is False}
+              for n, f in fams.items()}
+    fine = {n: f["best"]["fine"] for n, f in fams.items()}
+    assert not any(f["best"]["meets_goal_fine"] or f["best"]["meets_goal_coarse"] for f in fams.values())
+    for f in fams.values():  # none of the re-ranked meets the goal at 1e-5 (counts within 2, claims 1-6)
+        for r in f["reranked"]:
+            near = np.abs(np.asarray(r["fine"]["iterations"]) - PAPER_ITERATIONS).max() <= 2
+            assert not (near and all(list(r["fine"]["claims"].values())[:6])), f["name"]
+    assert default["name"] == "radius" and failed["radius"] == {5} and fine["radius"]["score"] == 14
+    off = np.asarray(fine["radius"]["iterations"]) - PAPER_ITERATIONS
+    assert np.flatnonzero(np.abs(off) > 2).tolist() == [4] and fine["radius"]["iterations"][4] == 18
+    assert failed["per_link_mass"] == {5} and (fine["per_link_mass"]["distance"], fine["per_link_mass"]["score"]) == (11, 16)
+    assert fine["per_link_inertial"]["distance"] == 7 == min(f["distance"] for f in fine.values())
+    for n in ("one_link_mass", "per_link_inertial", "co_margin"):  # claim 4: BEA set 2 not above set 1
+        assert failed[n] == {4, 5} and fine[n]["iterations"][2] <= fine[n]["iterations"][0], n
+    relaxed = fams["co_margin+amplitude"]
+    assert relaxed["relaxation"] and failed[relaxed["name"]] == {5}
+    assert (fine[relaxed["name"]]["distance"], fine[relaxed["name"]]["score"]) == (8, 13)
+    assert failed["uniform_mass"] == {5, 6}
+    plain = [f for f in fams.values() if not f["relaxation"]]  # the default: the lowest score at 1e-5
+    assert min(plain, key=lambda f: (f["best"]["fine"]["score"], f["best"]["fine"]["distance"]))["name"] == "radius"
+    best = default["best"]  # "Claim 7 holds at both steps: ... the same as with it"
+    for step in ("coarse", "fine"):
+        assert best[step]["iterations_disturbance_off"] == best[step]["iterations"], step
+        assert best[step]["claims"]["disturbance_little_effect"] is True, step

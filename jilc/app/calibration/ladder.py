@@ -350,7 +350,7 @@ def markdown_tables(summary: dict) -> dict:
         errors.append(f"| {algo}: log10 ratio | " + " | ".join(f"{ratio[a][j]:+.2f}" for j in range(3)) + " |")
     prov = summary["provenance"]
     screen = prov.get("screen", prov)  # the run that screened (an earlier one where the screen was read)
-    screen_wall = screen.get("wall_seconds", summary["wall_seconds"])
+    screen_wall = summary.get("screen_seconds") or summary["wall_seconds"]  # the screens' own seconds
     rerank_wall = summary.get("rerank_wall_seconds") or summary["wall_seconds"]
     per_call = summary["settings"].get("fine_batch_variants") or sum(len(f["reranked"]) for f in fams)
     run = ["| stage | variants | variants per engine call | wall time | variants per s | commit |",
