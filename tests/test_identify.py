@@ -253,9 +253,12 @@ def test_identified_preset_composes_runs_and_has_the_readme_rho():
                                                         re.search(r"masses: \[(.*)\]", text).group(1).split(",")])
     np.testing.assert_array_equal(exp.estimate.axes, exp.robot.axes)
     rho = jilc.contraction_factor(exp.robot, exp.estimate, grid=9, refine=2, steps=20)  # ~1e-13 everywhere
-    page = (ROOT / "docs" / "tuning.md").read_text()
-    row = re.search(r"\| `estimate=identified` \| ρ = ([0-9.e-]+)", page)
-    assert row and float(row.group(1)) == pytest.approx(rho, rel=0.05, abs=1e-12) and rho < 1e-12
+    page = (ROOT / "docs" / "tuning.md").read_text()  # renders the run that wrote the preset
+    assert "| `estimate=identified` | ρ = {{ identification.disturbance_off.rho_after:.1e }}" in page
+    import json
+
+    shown = json.loads((ROOT / "docs" / "results" / "identification" / "disturbance_off.json").read_text())["rho_after"]
+    assert shown == pytest.approx(rho, rel=0.05, abs=1e-12) and rho < 1e-12
     res = jilc.run_ilc(exp.robot, exp.estimate, jilc.paper_gains("set1"), "co",
                        **{**exp.kwargs, **SHORT})
     assert res.trials[0] >= 1 and not res.diverged[0]
