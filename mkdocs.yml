@@ -26,6 +26,7 @@ nav:
       - Sweeps and presets: guide/sweeps.md
       - "Notebook: exploring results": notebooks/explore.ipynb
   - Your robot: robot.md
+  - Learning on your robot: your-robot.md
   - Learning laws: laws.md
   - Reproducing the paper: paper.md
   - Tuning and identification: tuning.md

@@ -22,7 +22,8 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
 * ``paper``: ``docs/results/paper/*.json``, the ``summary.json`` of main jobs;
 * ``calibration``: ``docs/results/calibration.json`` and ``calibration.csv.gz``, written by
   ``python -m jilc.calibrate``;
-* ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``.
+* ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``;
+* ``stepwise``: ``docs/results/mujoco_ur5.json``, written by ``python -m jilc.stepwise +experiment=mujoco_ur5``.
 
 The same module adds ``notebooks/explore.ipynb`` (outside ``docs/``) to the site, where
 mkdocs-jupyter renders it as a page.
@@ -405,6 +406,20 @@ def identification_source() -> dict:
     return {**reports, "table": identification_table(reports)}
 
 
+# --------------------------------------------------------------------------- the step-wise API
+
+def stepwise_source() -> dict:
+    """``docs/results/mujoco_ur5.json``: the ``mujoco.json`` of ``python -m jilc.stepwise
+    +experiment=mujoco_ur5``, its controller rate and its runs as a table."""
+    out = _read(RESULTS / "mujoco_ur5.json")
+    rows = [[ALGORITHM_LABEL[r["algorithm"]], r["gain_set"], r["iterations"], r["cut_trials"],
+             "yes" if r["converged"] else "no", f"{max(r['final_max_abs_error']):.2e}", f"{r['wall_time']:.1f}"]
+            for r in out["runs"]]
+    return dict(mujoco_ur5=out, rate_hz=out["substeps"] / out["dt"],
+                table=table(["algorithm", "gains", "iterations", "cut trials", "converged",
+                             "last trial's largest error [rad]", "seconds (the first run compiles)"], rows))
+
+
 # --------------------------------------------------------------------------- the hook
 
 def jobs_source() -> dict:
@@ -414,7 +429,8 @@ def jobs_source() -> dict:
 
 
 SOURCES = {"bench": bench_source, "tuning": tuning_source, "paper": paper_source,
-           "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source}
+           "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source,
+           "stepwise": stepwise_source}
 
 
 @lru_cache(maxsize=None)

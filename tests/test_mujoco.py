@@ -24,7 +24,7 @@ from jilc.model.urdf import PAPER_ARM_URDF, example_robot_urdf  # noqa: E402
 from jilc.stepwise import mujoco as jm  # noqa: E402
 from jilc.stepwise.simulator import SimulatedArm  # noqa: E402
 
-from .test_app import _compose  # noqa: E402
+from .test_app import ROOT, _compose  # noqa: E402
 
 DT = 1e-2
 
@@ -102,3 +102,9 @@ def test_the_mujoco_ur5_preset_learns_bea_and_co_to_the_goal(tmp_path):
     assert [r["algorithm"] for r in report["runs"]] == ["bea", "co"] and report["n"] == 6
     assert all(r["converged"] for r in report["runs"])
     assert json.loads((tmp_path / "mujoco.json").read_text()) == report
+    committed = json.loads((ROOT / "docs" / "results" / "mujoco_ur5.json").read_text())  # the page's numbers
+    for key in ("robot", "n", "dt", "substeps", "integrator", "mu"):
+        assert committed[key] == report[key], key
+    for ours, theirs in zip(report["runs"], committed["runs"]):
+        for key in ("algorithm", "gain_set", "iterations", "cut_trials", "converged"):
+            assert ours[key] == theirs[key], key
