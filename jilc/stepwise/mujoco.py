@@ -19,6 +19,7 @@ Needs the optional extra ``pip install -e '.[mujoco]'``.
 
 from __future__ import annotations
 
+import functools
 import pathlib
 import re
 import tempfile
@@ -72,6 +73,11 @@ def mjcf(model) -> str:
         return path.read_text()
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _reference(reference, t):
+    return reference(t)
+
+
 class MujocoArm:
     """A MuJoCo model as the plant of the step-wise API (the module doc).
 
@@ -96,7 +102,7 @@ class MujocoArm:
         h = st.dt_eff / st.substeps
         t = np.arange(st.N * st.substeps + 1) * h
         with jax.enable_x64(True):
-            self.ref = [np.asarray(x, dtype=np.float64) for x in jax.jit(st.reference)(t)]  # q_d, q'_d, q''_d
+            self.ref = [np.asarray(x, dtype=np.float64) for x in _reference(st.reference, t)]  # q_d, q'_d, q''_d
         self.Kp, self.Kv = (np.asarray(g, dtype=np.float64)[0] for g in (batch.gains.Kp, batch.gains.Kv))
         self._M = np.zeros((self.est.nv, self.est.nv))
 
