@@ -108,3 +108,12 @@ def test_the_mujoco_ur5_preset_learns_bea_and_co_to_the_goal(tmp_path):
     for ours, theirs in zip(report["runs"], committed["runs"]):
         for key in ("algorithm", "gain_set", "iterations", "cut_trials", "converged"):
             assert ours[key] == theirs[key], key
+
+
+def test_a_chain_shorter_than_the_mujoco_model_names_robot_tip(tmp_path):
+    from jilc.app.errors import ConfigError
+    from jilc.app.mujoco import run_mujoco
+
+    with pytest.raises(ConfigError, match=r"^robot\.tip: the MuJoCo model of the URDF has 6 joints, the chain 3"):
+        run_mujoco(_compose(["robot=urdf"]), tmp_path)
+    assert not list(tmp_path.iterdir())  # nothing written
