@@ -78,6 +78,7 @@ class Learner:
     u_max: np.ndarray | None = None  # (n,) actuator limits [N m], None: not checked
     derivatives: Callable = central_differences  # (t, y) -> (y', y'') where a trial has no rates
     last: Report | None = None  # the last trial's report
+    compiled: Callable | None = dataclasses.field(default=None, compare=False, repr=False)  # monitor's executable
 
     @property
     def N(self) -> int:
@@ -127,7 +128,12 @@ def init(estimate, gains, algorithm="bea", *, u0=None, u_max=None, derivatives: 
         u_max = np.asarray(u_max, dtype=np.float64)
         if u_max.shape != (st.n,) or not np.all(np.isfinite(u_max) & (u_max > 0)):
             raise ValueError(f"u_max: expected {st.n} finite limits > 0, got {u_max.tolist()!r}")
-    return Learner(batch=_builtin_rules(batch), u=u, u_max=u_max, derivatives=derivatives or central_differences)
+    batch = _builtin_rules(batch)
+    mon = monitor_function(batch)
+    with jax.enable_x64(True):  # compiled ahead: a real-time loop's call runs no tracing or cache lookup
+        compiled = _check.lower(mon, np.int32(0), np.zeros(st.n)).compile()
+    return Learner(batch=batch, u=u, u_max=u_max, derivatives=derivatives or central_differences,
+                   compiled=functools.partial(compiled, mon))
 
 
 def _builtin_rules(batch: Batch) -> Batch:
@@ -199,7 +205,9 @@ def monitor(learner: Learner, j: int, y_j) -> bool:
     once per configuration; a real-time loop calls it every sample and stops the
     trial at the first True (that sample is measured: it is the trial's ``stop``)."""
     with jax.enable_x64(True):
-        return bool(_check(monitor_function(learner), j, np.asarray(y_j, dtype=np.float64)))
+        if learner.compiled is None:
+            return bool(_check(monitor_function(learner), j, np.asarray(y_j, dtype=np.float64)))
+        return bool(learner.compiled(np.int32(j), np.asarray(y_j, dtype=np.float64)))
 
 
 @functools.partial(jax.jit, static_argnums=0)
