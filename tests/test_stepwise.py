@@ -141,6 +141,9 @@ def test_update_learns_before_the_stop_and_reports_limits(first):
     # without rates the learner's estimator gives them (here one that knows the exact ones)
     exact = dataclasses.replace(L, derivatives=lambda t, y: (trial.qd[:len(t)], trial.qdd[:len(t)]))
     np.testing.assert_array_equal(sw.update(exact, trial._replace(qd=None, qdd=None)).u, sw.update(L, trial).u)
+    bad = dataclasses.replace(L, derivatives=lambda t, y: (np.full_like(y, np.nan), y))
+    with pytest.raises(ValueError, match=r"^derivatives: the estimated qd must be finite"):
+        sw.update(bad, trial._replace(qd=None, qdd=None))
     est = sw.update(L, trial._replace(qd=None, qdd=None))  # central differences: same stop, another u
     assert est.last.j_star == nxt.last.j_star and not np.array_equal(est.u, nxt.u)
 

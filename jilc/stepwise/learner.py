@@ -272,6 +272,10 @@ def update(learner: Learner, trial: Trial) -> Learner:
         yd_est, ydd_est = learner.derivatives(t, y)
     yd = tr.qd[:m] if tr.qd is not None else np.asarray(yd_est, dtype=np.float64)
     ydd = tr.qdd[:m] if tr.qdd is not None else np.asarray(ydd_est, dtype=np.float64)
+    for name, a in (("qd", yd), ("qdd", ydd)):
+        if a.shape != y.shape or not np.all(np.isfinite(a)):
+            raise ValueError(f"derivatives: the estimated {name} must be finite of shape {y.shape}, got shape "
+                             f"{a.shape}" + ("" if a.shape != y.shape else " with non-finite values"))
     y, yd, ydd = (_pad(a, st.N + 1) for a in (y, yd, ydd))
     with jax.enable_x64(True):
         p = learner.batch.p
