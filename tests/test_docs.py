@@ -152,10 +152,10 @@ def test_every_placeholder_of_the_pages_renders_from_its_file():
 # --------------------------------------------------------------------------- the API
 
 
-def _reexported() -> set:
-    """The names jilc/__init__.py imports (``from .x import y as y``, ``from . import m as m``)."""
+def _reexported(package: str = "jilc") -> set:
+    """The names a package's __init__.py imports (``from .x import y as y``, ``from . import m as m``)."""
     names = set()
-    for line in (ROOT / "jilc" / "__init__.py").read_text().splitlines():
+    for line in (ROOT.joinpath(*package.split(".")) / "__init__.py").read_text().splitlines():
         if line.startswith("from "):
             for part in line.split(" import ", 1)[1].split("#")[0].split(","):
                 names.add(part.split(" as ")[-1].strip())
@@ -172,14 +172,28 @@ def _public(name: str):
     return getattr(obj, name) if inspect.ismodule(obj) else obj
 
 
+# The packages whose __all__ the API page documents, each under its own entries
+# (``::: jilc.stepwise.init``); jilc's own are the entries of no other package.
+API_PACKAGES = ("jilc.stepwise",)
+
+
 def test_all_is_what_jilc_reexports_and_each_name_is_on_the_api_page():
     assert set(jilc.__all__) == _reexported() and len(jilc.__all__) == len(set(jilc.__all__))
-    entries = _api_entries()
+    entries = [e for e in _api_entries() if not e.startswith(tuple(f"{p}." for p in API_PACKAGES))]
     documented = {e.split(".")[1] for e in entries}
     assert documented == set(jilc.__all__)
     for entry in entries:  # each entry is a public name (or the function a callable module stands for)
         _, name, *rest = entry.split(".")
         assert rest in ([], [name]), entry
+
+
+@pytest.mark.parametrize("package", API_PACKAGES)
+def test_a_packages_all_is_what_it_reexports_and_each_name_is_on_the_api_page(package):
+    module = importlib.import_module(package)
+    names = module.__all__
+    assert set(names) == _reexported(package) and len(names) == len(set(names))
+    entries = [e for e in _api_entries() if e.startswith(f"{package}.")]
+    assert sorted(e[len(package) + 1:] for e in entries) == sorted(names)  # each once, nothing deeper
 
 
 SECTION = re.compile(r"^(Args|Attributes|Returns|Raises|Yields):\s*$")

@@ -14,6 +14,7 @@ import dataclasses
 import multiprocessing as mp
 import warnings
 
+import jax
 import numpy as np
 import pytest
 
@@ -38,8 +39,6 @@ def _config():
 def both():
     robot, estimate, kw, runs, arm, learner = _config()
     gains = [jilc.paper_gains(s) for _, s in runs]
-    res = jilc.run_ilc(robot, estimate, jilc.stack_gains(gains), [a for a, _ in runs], dt=DT, mu=MU,
-                       max_iterations=MAX_IT, **kw)
     specs = [(dict(robot=robot, estimate=estimate, gains=g, **arm),
               dict(estimate=estimate, gains=g, algorithm=a, **learner)) for (a, _), g in zip(runs, gains)]
     ctx = mp.get_context("spawn")
@@ -48,11 +47,19 @@ def both():
     proc.start()
     out = []
     try:
+        L = sw.init(**specs[0][1])
+        parent.send(("trial", 0, L.u))  # the plant process starts (imports, compiles) while run_ilc runs
+        res = jilc.run_ilc(robot, estimate, jilc.stack_gains(gains), [a for a, _ in runs], dt=DT, mu=MU,
+                           max_iterations=MAX_IT, **kw)
+        with jax.enable_x64(True):
+            ref = [np.asarray(x, dtype=np.float64) for x in jilc.desired(L.t)]
+        perfect = (L, sw.update(L, sw.Trial(t=L.t, q=ref[0], qd=ref[1], qdd=ref[2])))  # while the plant starts
         for r, spec in enumerate(specs):
-            L = sw.init(**spec[1])
+            L = L if r == 0 else sw.init(**spec[1])
             reports, u_last = [], L.u
             for k in range(MAX_IT):
-                parent.send(("trial", r, L.u))
+                if r or k:
+                    parent.send(("trial", r, L.u))
                 trial = parent.recv()
                 assert isinstance(trial, sw.Trial), trial
                 u_last = L.u
@@ -66,7 +73,7 @@ def both():
     finally:
         parent.send(("close",))
         proc.join(30)
-    return res, out, first
+    return res, out, first, perfect
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +81,16 @@ def first(both):
     return both[2]
 
 
+def test_a_trial_on_the_reference_meets_the_goal_and_keeps_u(both):
+    L, nxt = both[3]
+    assert nxt.converged and not nxt.diverged and nxt.k == 1
+    assert not nxt.last.cut and nxt.last.j_star == L.N + 1 and nxt.last.stop_joint == -1
+    assert np.max(nxt.last.max_abs_error) <= 1e-12  # the learner's reference is jilc.desired
+    np.testing.assert_array_equal(nxt.u, L.u)
+
+
 def test_equal_to_run_ilc(both):
-    res, out, _ = both
+    res, out = both[:2]
     assert res.converged.all()  # the comparison covers converged runs of every rule and gain set
     assert res.cut_trials[:6].sum() > 0  # and cut trials
     for b, (L, reports, u) in enumerate(out):

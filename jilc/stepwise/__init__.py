@@ -1,5 +1,8 @@
 """The step-wise API: learning one measured trial at a time, the plant outside
-(docs/robot.md): :func:`init`, :func:`monitor`, :func:`update`, :func:`export`."""
+(docs/your-robot.md): :func:`init`, :func:`monitor`, :func:`update`, :func:`export`."""
+
+__all__ = ["init", "monitor", "monitor_function", "update", "export", "Learner", "Report", "Trial",
+           "central_differences"]
 
 from .derivatives import central_differences as central_differences
 from .learner import Learner as Learner

@@ -9,7 +9,7 @@ and accelerations). :func:`serve` runs such arms in a process of their own that
 answers trial requests on a ``multiprocessing`` pipe, as a robot's controller would:
 the learner sends u_k, the plant sends back a trial. It is the plant side of the
 equality of the step-wise API with ``run_ilc`` (tests/test_stepwise.py), and a dry
-run in simulation before hardware (docs/robot.md).
+run in simulation before hardware (docs/your-robot.md).
 """
 
 from __future__ import annotations
