@@ -232,9 +232,15 @@ def _fields(cls) -> list:
     return [f.name for f in dataclasses.fields(cls)]
 
 
-@pytest.mark.parametrize("name", sorted(jilc.__all__))
+def _documented_names() -> list:
+    """jilc's public names and those of the API page's packages (``jilc.stepwise.init``)."""
+    return sorted(jilc.__all__) + [f"{p}.{n}" for p in API_PACKAGES for n in importlib.import_module(p).__all__]
+
+
+@pytest.mark.parametrize("name", _documented_names())
 def test_every_public_function_and_class_documents_its_arguments(name):
-    obj = _public(name)
+    package, _, attr = name.rpartition(".")
+    obj = getattr(importlib.import_module(package), attr) if package else _public(name)
     doc = inspect.getdoc(obj)
     assert doc and doc.splitlines()[0].strip(), f"{name}: no docstring"
     sections = _sections(doc)

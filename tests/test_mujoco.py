@@ -73,14 +73,14 @@ def test_trials_equal_jilcs_rk4_open_loop_and_agree_to_first_order_closed_loop(p
     L = sw.init(estimate, g, "ilc", **opts)
     u = 0.5 * np.sin(L.t[:, None] * np.array([1.0, 2.0, 3.0]))
     model = jm.model_of_robot(robot)
-    tj = SimulatedArm(robot, estimate, off, substeps=2, disturbance_scale=0.0, **opts).run(u, sw.monitor_function(L))
-    tm = jm.MujocoArm(model, estimate, off, substeps=2, **opts).run(u, L)
+    tj = SimulatedArm(robot, estimate, off, disturbance_scale=0.0, **opts).run(u, sw.monitor_function(L))
+    tm = jm.MujocoArm(model, estimate, off, **opts).run(u, L)  # one RK4 step of dt per sample, as jilc's
     assert np.max(np.abs(tj.q - tj.q[0])) > 10.0  # the arm swings far under gravity and u
     assert np.max(np.abs(tm.q - tj.q)) < 1e-11
     assert np.max(np.abs(tm.qd - tj.qd)) < 1e-10
     assert np.max(np.abs(tm.qdd - tj.qdd)) < 1e-8
     # closed loop: the arm holds the rest position against u
-    tj = SimulatedArm(robot, estimate, g, substeps=2, disturbance_scale=0.0, **opts).run(u, sw.monitor_function(L))
+    tj = SimulatedArm(robot, estimate, g, disturbance_scale=0.0, **opts).run(u, sw.monitor_function(L))
     diff = []
     for S in (2, 4):
         arm = jm.MujocoArm(model, estimate, g, substeps=S, **opts)

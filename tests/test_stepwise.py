@@ -3,9 +3,11 @@
 jilc's own simulated arm runs in a separate process (a ``multiprocessing`` pipe, as a
 robot's controller would) and is driven one trial at a time through the step-wise
 API; its iteration counts, cut trials and stop samples equal run_ilc's exactly, and
-its u and error maxima to within 1e-12 (XLA fuses the law with the closed loop in
-the engine's trial and contracts products into FMAs differently when y'' is an
-input: measured differences are about 1e-14).
+its u, error maxima and the measured positions to within 1e-12. Not to the last bit:
+the plant process compiles the closed loop as a program of its own and the
+step-wise update reads y'' as an input, and XLA fuses (and contracts products into
+FMAs) differently there than in the engine's trial, so already the positions a
+trial measures can differ in their last bits from run_ilc's recorded ones.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from jilc.stepwise.simulator import serve
 
 DT, MU, MAX_IT = 1e-2, 0.05, 40
 SETS, ALGOS = ("set1", "set2", "set3"), ("bea", "co", "ilc")
-TOL = 1e-12  # u and error maxima: the engine's fusion of the law vs the step-wise update's
+TOL = 1e-12  # u, error maxima, positions: the engine's fusion vs the plant's and the update's
 
 
 def _config():
@@ -50,26 +52,27 @@ def both():
         L = sw.init(**specs[0][1])
         parent.send(("trial", 0, L.u))  # the plant process starts (imports, compiles) while run_ilc runs
         res = jilc.run_ilc(robot, estimate, jilc.stack_gains(gains), [a for a, _ in runs], dt=DT, mu=MU,
-                           max_iterations=MAX_IT, **kw)
+                           max_iterations=MAX_IT, save_trajectories=1, **kw)
         with jax.enable_x64(True):
             ref = [np.asarray(x, dtype=np.float64) for x in jilc.desired(L.t)]
         perfect = (L, sw.update(L, sw.Trial(t=L.t, q=ref[0], qd=ref[1], qdd=ref[2])))  # while the plant starts
         for r, spec in enumerate(specs):
             L = L if r == 0 else sw.init(**spec[1])
-            reports, u_last = [], L.u
+            reports, u_last, measured = [], L.u, []
             for k in range(MAX_IT):
                 if r or k:
                     parent.send(("trial", r, L.u))
                 trial = parent.recv()
                 assert isinstance(trial, sw.Trial), trial
                 u_last = L.u
+                measured.append(trial.q)
                 L = sw.update(L, trial)
                 reports.append(L.last)
                 if L.converged or L.diverged:
                     break
                 if r == 0 and k == 0:
                     first = (sw.init(**spec[1]), trial)  # BEA, set1: u_0 = 0 and its trial
-            out.append((L, reports, L.u if (L.converged or L.diverged) else u_last))
+            out.append((L, reports, L.u if (L.converged or L.diverged) else u_last, measured))
     finally:
         parent.send(("close",))
         proc.join(30)
@@ -93,8 +96,11 @@ def test_equal_to_run_ilc(both):
     res, out = both[:2]
     assert res.converged.all()  # the comparison covers converged runs of every rule and gain set
     assert res.cut_trials[:6].sum() > 0  # and cut trials
-    for b, (L, reports, u) in enumerate(out):
+    traj = np.asarray(res.traj)  # (B, trials, N + 1, n) every trial's positions
+    for b, (L, reports, u, measured) in enumerate(out):
         K = res.trials[b]
+        for k, q in enumerate(measured):  # the plant process's trials are the engine's
+            assert np.max(np.abs(q - traj[b, k, :len(q)])) <= TOL
         assert L.k == K and L.converged
         assert [r.cut for r in reports] == res.cut[b, :K].tolist()
         assert [r.stop_joint for r in reports] == res.stop_joint[b, :K].tolist()

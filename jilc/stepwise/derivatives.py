@@ -18,6 +18,14 @@ __all__ = ["central_differences"]
 def central_differences(t: np.ndarray, y: np.ndarray) -> tuple:
     """(y', y''): second-order central differences on the (possibly non-uniform) time
     stamps ``t``, one-sided of second order at the ends (``numpy.gradient``,
-    ``edge_order=2``); y'' is the difference of y'. Needs at least 3 samples."""
+    ``edge_order=2``); y'' is the difference of y'. Needs at least 3 samples.
+
+    Args:
+      t: (m,) time stamps [s], strictly increasing.
+      y: (m, n) positions at them.
+
+    Returns:
+      (y' (m, n), y'' (m, n)).
+    """
     yd = np.gradient(y, t, axis=0, edge_order=2)
     return yd, np.gradient(yd, t, axis=0, edge_order=2)

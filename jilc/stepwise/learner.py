@@ -52,7 +52,20 @@ __all__ = ["Learner", "Report", "Monitor", "init", "monitor", "monitor_function"
 
 
 class Report(NamedTuple):
-    """What :func:`update` measured on a trial (as ``IlcResult`` reports it per trial)."""
+    """What :func:`update` measured on a trial (as ``IlcResult`` reports it per trial).
+
+    Attributes:
+      k: the trial's index.
+      j_star: the sample it stopped at (measured; learning on 0..j*-1), N + 1 if it ran to T.
+      cut: the stop rule stopped it.
+      diverged: non-finite rates or beyond the divergence guard (u_k kept).
+      stop_joint: the joint that cut it, -1 if none.
+      max_abs_error: (n,) max_j |e_i(t_j)| over the measured samples 0..j*.
+      error_norm_max: max_j ||e(t_j)|| over them.
+      excursion: {cylinder,box}_{excess [rad], samples, joint}: outside the eps-cylinder, the CO box.
+      converged: the trial met the goal (u_k kept).
+      u_excess: (n,) max_j |u_{k+1,i}| - u_max_i (> 0: beyond the limit); None without u_max.
+    """
 
     k: int  # the trial's index
     j_star: int  # the sample it stopped at (measured; learning on 0..j*-1), N + 1 if it ran to T
@@ -68,7 +81,19 @@ class Report(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class Learner:
-    """The step-wise learner: the validated one-run batch and u_k (immutable)."""
+    """The step-wise learner: the validated one-run batch and u_k (immutable).
+
+    Attributes:
+      batch: the static part and per-run parameters (B = 1) of ``engine/batch.py``.
+      u: (N + 1, n) u_k on the grid t_j = j dt_eff.
+      k: the index of the next trial.
+      converged: the last trial met the goal.
+      diverged: the last trial diverged.
+      u_max: (n,) actuator limits [N m], None: not checked.
+      derivatives: (t, y) -> (y', y'') where a trial has no rates.
+      last: the last trial's :class:`Report`.
+      compiled: the monitor's executable (compiled in :func:`init`).
+    """
 
     batch: Batch  # static part and per-run parameters (B = 1) of engine/batch.py
     u: np.ndarray  # (N + 1, n) u_k on the grid t_j = j dt_eff
@@ -111,6 +136,12 @@ def init(estimate, gains, algorithm="bea", *, u0=None, u_max=None, derivatives: 
       **options: the batch options of :func:`jilc.run_ilc` that concern learning: dt,
         T, eps, mu, bounds, co_margin, reference, law, gamma_p, gamma_d, q_cutoff,
         q_order, divergence_guard (an unknown one is a TypeError).
+
+    Returns:
+      The :class:`Learner` holding u_0, before trial 0.
+
+    Raises:
+      ValueError: a bad option, ``u0`` or ``u_max`` (one line, as ``run_ilc``'s).
     """
     for key in ("disturbance", "disturbance_scale", "disturbance_placement", "substeps"):
         if key in options:
@@ -191,7 +222,14 @@ class Monitor:
 
 
 def monitor_function(learner_or_batch) -> Monitor:
-    """The learner's :class:`Monitor`: its per-sample check as a pure JAX function."""
+    """The learner's :class:`Monitor`: its per-sample check as a pure JAX function.
+
+    Args:
+      learner_or_batch: a :class:`Learner` (or its ``batch``).
+
+    Returns:
+      The :class:`Monitor`, ``(j, y_j (n,)) -> stop`` (a bool scalar).
+    """
     batch = learner_or_batch.batch if isinstance(learner_or_batch, Learner) else learner_or_batch
     return Monitor(batch.st, _StopPart(batch.p.stop, batch.p.guard))
 
@@ -203,7 +241,16 @@ def monitor(learner: Learner, j: int, y_j) -> bool:
     """Whether the trial stops at sample ``j`` with the measured output ``y_j`` (n,): the
     run's stop rule (BEA, CO; never for plain ILC) or the divergence guard. Compiled
     once per configuration; a real-time loop calls it every sample and stops the
-    trial at the first True (that sample is measured: it is the trial's ``stop``)."""
+    trial at the first True (that sample is measured: it is the trial's ``stop``).
+
+    Args:
+      learner: the :class:`Learner`.
+      j: the sample's index on the grid, 0..N.
+      y_j: (n,) the measured positions at t_j [rad].
+
+    Returns:
+      Whether the trial stops at sample j.
+    """
     with jax.enable_x64(True):
         if learner.compiled is None:
             return bool(_check(monitor_function(learner), j, np.asarray(y_j, dtype=np.float64)))
@@ -261,6 +308,17 @@ def update(learner: Learner, trial: Trial) -> Learner:
     the rule or the guard flags, whichever comes first). A trial that meets the goal or
     diverges keeps u_k. Raises a one-line ValueError for a bad trial (the learner is
     unchanged); warns (one line) when u_{k+1} exceeds ``u_max``.
+
+    Args:
+      learner: the :class:`Learner` holding u_k.
+      trial: trial k, measured under u_k (:class:`~jilc.stepwise.trials.Trial`).
+
+    Returns:
+      The :class:`Learner` holding u_{k+1}, with the trial's :class:`Report` as ``last``.
+
+    Raises:
+      ValueError: a bad trial (non-finite, wrong length, time stamps, stop index) or
+        non-finite estimated rates; the learner is unchanged.
     """
     st = learner.batch.st
     tr = check_trial(trial, st.N, st.n, st.dt_eff)
@@ -311,7 +369,16 @@ def update(learner: Learner, trial: Trial) -> Learner:
 def export(learner: Learner, rate: float, path=None) -> tuple:
     """u_k at a controller's ``rate`` [Hz] over [0, T] as the engine applies it (zero-order
     hold of the sample t_j over [t_j, t_{j+1})): (t (M,), u (M, n)); with ``path`` also
-    a CSV (header ``t,u0,..``) written atomically."""
+    a CSV (header ``t,u0,..``) written atomically.
+
+    Args:
+      learner: the :class:`Learner` holding u_k.
+      rate: the controller's rate [Hz], > 0.
+      path: where to write the CSV; None: no file.
+
+    Returns:
+      (t (M,), u (M, n)): the controller's times [s] and u_k at them [N m].
+    """
     if not (np.isfinite(rate) and rate > 0):
         raise ValueError(f"rate: must be finite and > 0 [Hz], got {rate!r}")
     T = learner.N * learner.dt

@@ -18,7 +18,15 @@ __all__ = ["Trial", "check_trial"]
 
 
 class Trial(NamedTuple):
-    """One measured trial on the grid t_j = j dt_eff, j = 0..N (m samples)."""
+    """One measured trial on the grid t_j = j dt_eff, j = 0..N (m samples).
+
+    Attributes:
+      t: (m,) time stamps [s] (any origin), strictly increasing.
+      q: (m, n) measured positions y_j [rad].
+      stop: the sample where the trial stopped (measured), None: ran to T (m = N + 1).
+      qd: (m, n) measured y'_j (exact sensors); None: estimated.
+      qdd: (m, n) measured y''_j (exact sensors); None: estimated.
+    """
 
     t: np.ndarray  # (m,) time stamps [s] (any origin), strictly increasing
     q: np.ndarray  # (m, n) measured positions y_j [rad]
