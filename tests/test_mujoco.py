@@ -43,16 +43,16 @@ def test_mass_matrix_and_bias_forces_equal_jilcs(name, tip):
     assert model.nv == robot.n
     again = mujoco.MjModel.from_xml_string(jm.mjcf(model))  # the MJCF it writes (9 digits) compiles back
     rng = np.random.default_rng(0)
-    for m, tol in ((model, 1e-12), (again, 1e-6)):
-        d = mujoco.MjData(m)
-        for _ in range(2):
-            q, qd = rng.uniform(-1.5, 1.5, robot.n), rng.uniform(-2, 2, robot.n)
+    for _ in range(2):  # jilc's dynamics once per state, against both MuJoCo models
+        q, qd = rng.uniform(-1.5, 1.5, robot.n), rng.uniform(-2, 2, robot.n)
+        A = np.asarray(jilc.mass_matrix(robot, q))
+        b = np.asarray(jilc.bias_forces(robot, q, qd))
+        for m, tol in ((model, 1e-12), (again, 1e-6)):
+            d = mujoco.MjData(m)
             d.qpos[:], d.qvel[:] = q, qd
             mujoco.mj_forward(m, d)
             M = np.zeros((m.nv, m.nv))
             mujoco.mj_fullM(m, d, M)
-            A = np.asarray(jilc.mass_matrix(robot, q))
-            b = np.asarray(jilc.bias_forces(robot, q, qd))
             assert np.max(np.abs(M - A)) <= tol * max(1.0, np.max(np.abs(A)))
             assert np.max(np.abs(d.qfrc_bias - b)) <= tol * max(1.0, np.max(np.abs(b)))
 
