@@ -24,7 +24,8 @@ from ..model import closed_form
 from ..model.robot import FIELD_NDIM, Robot, robot_batch_size, validate_robot
 from .components.feedback import ComputedTorque, FeedbackParams
 from .components import q_filter
-from .components.laws import LAWS, LawParams, ModelBasedLaw, ModelBasedParams, PDLaw, PDParams
+from .components.laws import (LAWS, GradientLaw, GradientParams, LawParams, ModelBasedLaw, ModelBasedParams,
+                              NormOptimalLaw, NormOptimalParams, PDLaw, PDParams)
 from .components.plant import ACCELERATION, OUTPUT, PLACEMENTS, TORQUE, DisturbanceParams, Frozen, Plant, PlantParams
 from .components.registry import kinds_and_codes
 from .components.sensor import ExactSensor
@@ -221,6 +222,12 @@ def prepare(
     gamma_d=None,
     q_cutoff=None,
     q_order: int = 2,
+    beta=1.0,
+    weight_q=1.0,
+    weight_r=1e-6,
+    cg_tol: float = 1e-10,
+    cg_maxiter: int = 200,
+    law_params=None,
 ) -> Batch:
     """Validate the arguments of :func:`run_ilc` and build the batch (see there)."""
     n, algos = _check_model(robot, estimate, algorithm, dtype)
@@ -241,6 +248,7 @@ def prepare(
         *([] if co_margin is None else [_leading(co_margin, 0)]),
         *([] if bounds is None else [_leading(bounds[0], 1), _leading(bounds[1], 1)]),
         *_law_sizes(law, gamma_p, gamma_d, q_cutoff),
+        _leading(beta, 0), _leading(weight_q, 0), _leading(weight_r, 0),
     )
     mats = [np.broadcast_to(m, (B, n, n)).copy() for m in mats]
     algos = algos * B if len(algos) == 1 else algos
@@ -265,6 +273,8 @@ def prepare(
     laws, law_p, law_names, q_order = _law_part(law, gamma_p, gamma_d, q_cutoff, q_order, B, n, T / N, N,
                                                 ModelBasedParams(Lp=_nested(mats[2], dtype), Lv=_nested(mats[3], dtype)),
                                                 diagonal, dtype)
+    laws, law_p = _trial_level_part(laws, law_p, B, n, beta, weight_q, weight_r, cg_tol, cg_maxiter, law_params,
+                                    dtype)
     st = Static(
         n=n, N=N, dt_eff=T / N, substeps=substeps, tie=True, dtype=dtype,
         chunk=min(SMALL_CHUNK if B <= SMALL_BATCH else CHUNK, N + 1),
@@ -417,3 +427,42 @@ def _q_part(q_cutoff, q_order, B: int, dt_eff: float, N: int, dtype: str) -> tup
     if N + 1 <= q_filter.edge(q_order):
         raise ValueError(f"q_cutoff: the Q filter needs more than {q_filter.edge(q_order)} samples, got N + 1 = {N + 1}")
     return int(q_order), q_filter.params(q_order, cut, dt_eff, dtype)
+
+
+def _trial_level_part(kinds, p: LawParams, B: int, n: int, beta, weight_q, weight_r, cg_tol, cg_maxiter,
+                      law_params, dtype: str) -> tuple:
+    """(law kinds, LawParams): the gradient and norm-optimal laws' parameters and the
+    registered laws' own (``law_params``), checked (docs/laws.md)."""
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    beta_b = _per_run(beta, B, "beta")
+    bad = ~(np.isfinite(beta_b) & (beta_b >= 0))
+    if bad.any():
+        raise ValueError(f"beta: must be finite and >= 0, got {float(beta_b[bad][0])!r}")
+    weights = {}
+    for key, w in (("weight_q", weight_q), ("weight_r", weight_r)):
+        weights[key] = _per_run(w, B, key)
+        bad = ~(np.isfinite(weights[key]) & (weights[key] > 0))
+        if bad.any():
+            raise ValueError(f"{key}: must be finite and > 0, got {float(weights[key][bad][0])!r}")
+    if isinstance(cg_tol, bool) or not (isinstance(cg_tol, (int, float, np.floating)) and np.isfinite(cg_tol)
+                                        and cg_tol > 0):
+        raise ValueError(f"cg_tol: must be finite and > 0, got {cg_tol!r}")
+    cg_maxiter = check_positive_int(cg_maxiter, "cg_maxiter")
+    kinds = tuple(NormOptimalLaw(cg_tol=float(cg_tol), cg_maxiter=cg_maxiter) if isinstance(k, NormOptimalLaw)
+                  else k for k in kinds)
+    law_params = {} if law_params is None else law_params
+    if not isinstance(law_params, dict):
+        raise ValueError(f"law_params: expected a dict of law names to parameters, got {law_params!r}")
+    names = {k.name for k in kinds}
+    for name in law_params:
+        if name not in names:
+            raise ValueError(f"law_params: {name!r} is not a law of the batch {sorted(names)}")
+    custom = {k.name: k.params(law_params.get(k.name), B, n, dtype) for k in kinds
+              if type(k) not in (ModelBasedLaw, PDLaw, GradientLaw, NormOptimalLaw)}
+    custom = {k: v for k, v in custom.items() if v is not None}
+    p = p._replace(
+        gradient=GradientParams(beta=f(beta_b)) if any(isinstance(k, GradientLaw) for k in kinds) else None,
+        norm_optimal=NormOptimalParams(weight_q=f(weights["weight_q"]), weight_r=f(weights["weight_r"]))
+        if any(isinstance(k, NormOptimalLaw) for k in kinds) else None,
+        custom=custom or None)
+    return kinds, p

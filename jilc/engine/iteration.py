@@ -1,7 +1,9 @@
 """The jitted ILC iteration: trial k and the update (3.2) of a whole batch in one call.
 
 With a Q filter in the batch, the update is u_{k+1} = Q(u_k + step) on the whole
-grid after the trial (:mod:`jilc.engine.components.q_filter`).
+grid after the trial (:mod:`jilc.engine.components.q_filter`). With a trial-level
+law (gradient, norm-optimal) in the batch, its step is added after the trial, from
+the trial linearised along u_k (:mod:`jilc.engine.linearised`), before the Q filter.
 
 Every executor (:mod:`jilc.engine.executors`) calls :func:`batched_iteration` (one
 trial per call, on one device or sharded over a mesh) or
@@ -18,7 +20,8 @@ import jax
 import jax.numpy as jnp
 
 from .batch import Params, Static
-from .components import q_filter
+from .components import laws, q_filter
+from .linearised import linearise
 from .parallel import runs_last
 from .pipeline import pipelined_iterations
 from .trial import initial_carry, make_trial, reached_goal, trial_stats
@@ -29,6 +32,8 @@ __all__ = ["batched_iteration", "compile_count"]
 def _one_iteration(st: Static, p: Params, u, active, last, record, learn, q_base):
     """:func:`batched_iteration` of the runs at hand (all of them, or one device's)."""
     u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn, q_base)
+    if learn and laws.trial_level(st.laws):  # u_k + beta J^T e, or the norm-optimal du (docs/laws.md)
+        u_next = laws.trial_update(st.laws, p.law, u_next, linearise(st, p, u, stats.j_star))
     if learn and st.q_order:  # u_{k+1} = Q(u_k + step) on the whole grid (docs/laws.md)
         u_next = q_filter.apply(st.q_order, p.law.q, u_next, st.N)
     goal = reached_goal(st, p, stats, active)

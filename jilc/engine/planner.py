@@ -28,6 +28,7 @@ import numpy as np
 
 from . import distributed
 from .batch import Batch, Static, check_positive_int
+from .components.laws import trial_level
 from .executors import Executor, Lockstep, Pipelined, RunQueue, SubBatches
 from .memory import Available, Plan, available, plan_batch, records_every_trial
 from .options import SCHEDULES, RunOptions
@@ -179,6 +180,10 @@ def plan(batch: Batch, options: RunOptions, machine: Machine | None = None) -> E
     if st.q_order:  # Q(u_{k+1}) needs the whole grid of u_{k+1} before trial k + 1 starts
         if options.pipeline not in (None, 1):
             raise ValueError(f"pipeline: the Q filter (q_cutoff) runs one trial per call, got pipeline={P}")
+        P = 1
+    if trial_level(st.laws):  # so does a trial-level law's step (gradient, norm-optimal)
+        if options.pipeline not in (None, 1):
+            raise ValueError(f"pipeline: a trial-level law (law) runs one trial per call, got pipeline={P}")
         P = 1
     if P > 1 and (traj_every or used > 1):
         raise ValueError(f"pipeline: {P} trials per call need one device and save_trajectories=0")

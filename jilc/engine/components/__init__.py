@@ -4,8 +4,8 @@
 * sensor (:mod:`.sensor`): what the controller, the stop rules and the law see;
 * feedback (:mod:`.feedback`): the controller (3.1);
 * stop rules (:mod:`.stop_rules`): when a trial stops (none, BEA, CO, and registered ones);
-* learning laws (:mod:`.laws`): u_{k+1} from trial k ((3.2), the PD type; the Q filter of
-  :mod:`.q_filter`).
+* learning laws (:mod:`.laws`): u_{k+1} from trial k ((3.2), the PD type, gradient,
+  norm-optimal (:mod:`.conjugate_gradient`), registered ones; the Q filter of :mod:`.q_filter`).
 
 Each is a small pytree of per-run parameters (batch axis last) plus a static kind
 (a frozen dataclass, part of the compiled program's key) whose methods are the
@@ -21,6 +21,9 @@ from .laws import ModelBasedLaw as ModelBasedLaw
 from .laws import ModelBasedParams as ModelBasedParams
 from .laws import PDLaw as PDLaw
 from .laws import PDParams as PDParams
+from .laws import GradientLaw as GradientLaw
+from .laws import NormOptimalLaw as NormOptimalLaw
+from .laws import register_law as register_law
 from .plant import DisturbanceParams as DisturbanceParams
 from .plant import Plant as Plant
 from .plant import PlantParams as PlantParams

@@ -1,0 +1,147 @@
+"""The trial-level laws (gradient, norm-optimal: engine/components/laws.py,
+engine/linearised.py, engine/components/conjugate_gradient.py) and register_law,
+docs/laws.md: on a short grid (T = 0.3 s, N = 10) the lifted map G = dy/du is formed
+explicitly by central finite differences of the NumPy reference's trial
+(jilc/bench/numpy_ref.py, no JAX), and each law's u_1 equals its textbook matrix
+form: gradient u_0 + beta G^T e, norm-optimal u_0 + (w_q G^T G + w_r I)^-1 w_q G^T e,
+a cut trial's restricted to the samples before j*; a law defined here, outside jilc,
+runs registered beside the built-in ones."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import jilc
+from jilc.bench import numpy_ref as nr
+from jilc.engine.components import LearningLaw, register_law
+from jilc.engine.components.laws import LAWS
+
+I3 = np.eye(3)
+GAINS = jilc.Gains(Kp=120 * I3, Kv=60 * I3, Lp=100 * I3, Lv=20 * I3)  # paper (3.8), set 1
+ROBOT = jilc.paper_robot()
+ESTIMATE = jilc.paper_robot(masses=(0.12, 0.4, 0.28))  # masses 20 % low
+SHORT = dict(T=0.3, dt=0.03)  # N = 10: the lifted matrices are 33 x 33
+N = 10
+DT_EFF = 0.03
+BETA, W_Q, W_R = 50.0, 1.0, 1e-3
+EPS_CUT = 0.004  # BEA radius that cuts trial 0 inside the grid (asserted)
+
+
+def _ref_trial(u, algorithm="ilc", eps=0.3):
+    return nr.trial(ROBOT, ESTIMATE, *GAINS, u, dt_eff=DT_EFF, N=N, algorithm=algorithm, eps=eps)
+
+
+@pytest.fixture(scope="module")
+def lifted():
+    """(G (33, 33) by central differences of the reference trial at u_0 = 0, e_0 (11, 3))."""
+    h = 1e-4
+    u0 = np.zeros((N + 1, 3))
+    cols = []
+    for k in range((N + 1) * 3):
+        du = np.zeros((N + 1) * 3)
+        du[k] = h
+        plus, minus = _ref_trial(u0 + du.reshape(N + 1, 3)), _ref_trial(u0 - du.reshape(N + 1, 3))
+        cols.append(((plus.y - minus.y) / (2 * h)).ravel())
+    return np.stack(cols, axis=1), _ref_trial(u0).e
+
+
+@pytest.fixture(scope="module")
+def engine_u1():
+    """u_1 of four runs in one batch: gradient (ilc, cut BEA), norm-optimal (ilc, cut BEA)."""
+    states = []
+    jilc.run_ilc(ROBOT, ESTIMATE, GAINS, ["ilc", "bea", "ilc", "bea"],
+                 law=["gradient", "gradient", "norm_optimal", "norm_optimal"], eps=[0.3, EPS_CUT, 0.3, EPS_CUT],
+                 beta=BETA, weight_q=W_Q, weight_r=W_R, cg_tol=1e-12, max_iterations=2,
+                 checkpoint=lambda s: states.append(s["u"]), **SHORT)
+    return np.moveaxis(states[0], 1, 0)[:, : N + 1]  # (runs, N + 1, n)
+
+
+def _restricted(G, e, j_star):
+    """G and e on the samples j < j* (inputs and outputs): a cut trial's learning problem."""
+    keep = np.repeat(np.arange(N + 1) < j_star, 3)
+    return G * keep[:, None] * keep[None, :], (e * (np.arange(N + 1) < j_star)[:, None]).ravel()
+
+
+def test_the_finite_difference_G_is_causal(lifted):
+    """y_j depends on u_0..u_{j-1} only (ZOH): G is strictly block lower triangular."""
+    G, _ = lifted
+    blocks = G.reshape(N + 1, 3, N + 1, 3)
+    for j in range(N + 1):
+        assert np.abs(blocks[j, :, j:]).max() < 1e-9
+    assert np.abs(blocks[5, :, 2]).max() > 1e-4
+
+
+@pytest.mark.parametrize("run, algorithm", [(0, "ilc"), (1, "bea")])
+def test_gradient_update_is_u0_plus_beta_G_transpose_e(lifted, engine_u1, run, algorithm):
+    G, _ = lifted
+    ref = _ref_trial(np.zeros((N + 1, 3)), algorithm, 0.3 if algorithm == "ilc" else EPS_CUT)
+    if algorithm == "bea":
+        assert 0 < ref.j_star <= N
+    Gr, e = _restricted(G, ref.e, ref.j_star)
+    expected = (BETA * Gr.T @ e).reshape(N + 1, 3)
+    np.testing.assert_allclose(engine_u1[run], expected, rtol=0, atol=1e-6 * np.abs(expected).max())
+    if algorithm == "bea":
+        np.testing.assert_array_equal(engine_u1[run][ref.j_star:], 0.0)
+
+
+@pytest.mark.parametrize("run, algorithm", [(2, "ilc"), (3, "bea")])
+def test_norm_optimal_update_solves_the_normal_equations(lifted, engine_u1, run, algorithm):
+    """(w_q G^T G + w_r I) du = w_q G^T e on j < j*, solved by NumPy."""
+    G, _ = lifted
+    ref = _ref_trial(np.zeros((N + 1, 3)), algorithm, 0.3 if algorithm == "ilc" else EPS_CUT)
+    Gr, e = _restricted(G, ref.e, ref.j_star)
+    keep = np.repeat(np.arange(N + 1) < ref.j_star, 3)
+    A = (W_Q * Gr.T @ Gr + W_R * np.eye(len(e)))[np.ix_(keep, keep)]
+    du = np.zeros(len(e))
+    du[keep] = np.linalg.solve(A, W_Q * (Gr.T @ e)[keep])
+    expected = du.reshape(N + 1, 3)
+    np.testing.assert_allclose(engine_u1[run], expected, rtol=0, atol=1e-5 * np.abs(expected).max())
+
+
+@dataclasses.dataclass(frozen=True)
+class ScaledP(LearningLaw):
+    """A law defined outside jilc: step_j = k e_j, k this law's own per-run parameter."""
+
+    name: str = "scaled_p_test"
+
+    def step(self, p, x):
+        k = self.own(p)["k"]
+        return [k * e for e in x.e]
+
+
+def test_a_registered_law_with_its_own_parameters_runs_beside_pd():
+    """run b of [scaled_p (k = 30, 10), pd] equals pd with Gamma_p = k I (iterations, u to 1e-12)."""
+    register_law(ScaledP(), replace=True)
+    try:
+        common = dict(max_iterations=3, **SHORT)
+        mixed = jilc.run_ilc(ROBOT, ESTIMATE, GAINS, ["ilc"] * 3, law=["scaled_p_test", "scaled_p_test", "pd"],
+                             gamma_p=np.stack([I3, I3, 30 * I3]), law_params={"scaled_p_test": {"k": [30.0, 10.0, 0.0]}},
+                             **common)
+        for b, k in ((0, 30.0), (1, 10.0)):
+            alone = jilc.run_ilc(ROBOT, ESTIMATE, GAINS, "ilc", law="pd", gamma_p=k * I3, **common)
+            assert mixed.iterations[b] == alone.iterations[0]
+            np.testing.assert_allclose(mixed.u[b], alone.u[0], rtol=0, atol=1e-12 * np.abs(alone.u[0]).max())
+        np.testing.assert_allclose(mixed.u[0], mixed.u[2], rtol=0, atol=1e-12 * np.abs(mixed.u[2]).max())
+    finally:
+        LAWS._kinds.pop("scaled_p_test", None)
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(law="newton"), "law: unknown name 'newton'"),
+    (dict(law="gradient", beta=-1.0), "beta: must be finite and >= 0, got -1.0"),
+    (dict(law="norm_optimal", weight_q=0.0), "weight_q: must be finite and > 0, got 0.0"),
+    (dict(law="norm_optimal", weight_r=-2.0), "weight_r: must be finite and > 0, got -2.0"),
+    (dict(law="norm_optimal", cg_tol=0.0), "cg_tol: must be finite and > 0, got 0.0"),
+    (dict(law="norm_optimal", cg_maxiter=0), "cg_maxiter: must be an integer >= 1, got 0"),
+    (dict(law="pd", gamma_p=I3, q_cutoff=20.0), "q_cutoff: must be in (0, Nyquist"),
+    (dict(law="pd", gamma_p=I3, law_params={"gradient": {}}), "law_params: 'gradient' is not a law of the batch"),
+])
+def test_bad_law_options_are_one_line_errors_naming_the_option(options, message):
+    from jilc.engine.batch import prepare
+
+    with pytest.raises(ValueError) as err:
+        prepare(ROBOT, ESTIMATE, GAINS, "ilc", **SHORT, **options)
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
