@@ -12,7 +12,7 @@ __version__ = "0.1.0"
 # The public API: every name below is documented on the site's API page (docs/api.md).
 __all__ = [
     # running ILC
-    "run_ilc", "IlcResult", "Gains", "paper_gains", "stack_gains", "default_bounds", "use_host_devices",
+    "run_ilc", "certify", "IlcResult", "Gains", "paper_gains", "stack_gains", "default_bounds", "use_host_devices",
     # the robot and its model
     "Robot", "paper_robot", "paper_estimate", "calibrated_model", "stack_robots", "with_link_errors",
     "validate_robot", "cylinder_inertia", "load_chain", "robot_from_urdf",
@@ -34,6 +34,7 @@ from .engine import paper_gains as paper_gains
 from .engine import rk4_integrate as rk4_integrate
 from .engine import rk4_step as rk4_step
 from .engine import run_ilc as run_ilc
+from .engine import certify as certify
 from .engine import stack_gains as stack_gains
 from .engine import use_host_devices as use_host_devices
 from . import identify as identify  # callable: jilc.identify(...) is jilc.identify.identify

@@ -152,7 +152,7 @@ def test_the_default_law_compiles_model_based_alone():
 
 
 @pytest.mark.parametrize("options, message", [
-    (dict(law="gradient"), "law: unknown name 'gradient'"),
+    (dict(law="newton"), "law: unknown name 'newton'"),
     (dict(law=[]), "law: name at least one of"),
     (dict(law="pd"), "law: the 'pd' law needs gamma_p or gamma_d"),
     (dict(law="pd", gamma_p=np.eye(2)), "gamma_p: expected shape (3, 3) or (1, 3, 3), got (2, 2)"),
@@ -214,7 +214,7 @@ def test_the_laws_preset_is_three_gain_sets_x_three_rules_x_two_laws_in_one_batc
 
 
 @pytest.mark.parametrize("overrides, key", [
-    (["law.kinds=[gradient]"], "law.kinds: unknown name 'gradient'"),
+    (["law.kinds=[newton]"], "law.kinds: unknown name 'newton'"),
     (["law.kinds=[]"], "law.kinds: must name at least one learning law"),
     (["law.kinds=[pd]"], "law.kinds: the 'pd' law needs gamma_p or gamma_d"),
     (["law.kinds=[pd]", "law.gamma_p=-1.0"], "law.gamma_p: entries must be finite and >= 0, got -1.0"),

@@ -145,3 +145,25 @@ def test_bad_law_options_are_one_line_errors_naming_the_option(options, message)
     with pytest.raises(ValueError) as err:
         prepare(ROBOT, ESTIMATE, GAINS, "ilc", **SHORT, **options)
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("overrides, key", [
+    (["law.kinds=[newton]"], "law.kinds: unknown name 'newton'"),
+    (["law.kinds=[gradient]", "law.beta=-1.0"], "law.beta: must be finite and >= 0, got -1.0"),
+    (["law.kinds=[norm_optimal]", "law.weight_q=-1.0"], "law.weight_q: must be finite and > 0, got -1.0"),
+    (["law.kinds=[norm_optimal]", "law.weight_r=0.0"], "law.weight_r: must be finite and > 0, got 0.0"),
+    (["law.kinds=[norm_optimal]", "law.cg_tol=0.0"], "law.cg_tol: must be finite and > 0, got 0.0"),
+    (["law.kinds=[norm_optimal]", "law.cg_maxiter=0"], "law.cg_maxiter: must be an integer >= 1, got 0"),
+    (["law.kinds=[gradient]", "law.q_cutoff=500.0"], "law.q_cutoff: must be in (0, Nyquist"),
+])
+def test_bad_law_keys_are_one_line_errors_naming_the_key(overrides, key):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from jilc.app import CONFIG_DIR, ConfigError, build_experiment
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = OmegaConf.to_container(compose("config", overrides=["sim.dt=0.05", *overrides]), resolve=True)
+    with pytest.raises(ConfigError) as err:
+        build_experiment(cfg)
+    assert str(err.value).startswith(key) and "\n" not in str(err.value)

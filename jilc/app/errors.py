@@ -24,7 +24,8 @@ ARGUMENT_KEYS = {
     "disturbance_placement": "disturbance.placement", "co_margin": "ilc.co_margin",
     "target_rho": "estimate.target_rho",
     "law": "law.kinds", "gamma_p": "law.gamma_p", "gamma_d": "law.gamma_d", "q_cutoff": "law.q_cutoff",
-    "q_order": "law.q_order",
+    "q_order": "law.q_order", "beta": "law.beta", "weight_q": "law.weight_q", "weight_r": "law.weight_r",
+    "cg_tol": "law.cg_tol", "cg_maxiter": "law.cg_maxiter",
     "save_trajectories": "output.trajectory_every",
     "estimate.masses": "estimate.mass_scale",  # the estimate's masses are the robot's x mass_scale
 }

@@ -342,7 +342,8 @@ def _law_kwargs(law: dict, n: int) -> dict:
             return None
         a = _array(f"law.{key}", value)
         return a * np.eye(n) if a.ndim == 0 else np.diag(a) if a.ndim == 1 else a
-    return dict(gamma_p=gamma("gamma_p"), gamma_d=gamma("gamma_d"), q_cutoff=law["q_cutoff"], q_order=law["q_order"])
+    return dict(gamma_p=gamma("gamma_p"), gamma_d=gamma("gamma_d"), q_cutoff=law["q_cutoff"], q_order=law["q_order"],
+                **{key: law[key] for key in ("beta", "weight_q", "weight_r", "cg_tol", "cg_maxiter")})
 
 
 def _laws(cfg: dict) -> list:

@@ -144,11 +144,34 @@ def run_engine(cfg: dict, exp: Experiment, outdir, state=None):
         raise config_error(err) from None
 
 
+def _certificates(cfg: dict, exp: Experiment) -> dict:
+    cert = job_certificates(cfg, exp)
+    return {} if cert is None else {"certificates": cert}
+
+
 def job_rho(cfg: dict, exp: Experiment) -> float:
     """rho of (2.4) for the report (NaN with ``output.rho=false``)."""
     from ..model.contraction import contraction_factor
 
     return contraction_factor(exp.robot, exp.estimate) if cfg["output"]["rho"] else float("nan")
+
+
+def job_certificates(cfg: dict, exp: Experiment) -> list | None:
+    """Each run's convergence certificate (rho, sigma, rho_24; docs/laws.md#certificates) with
+    ``output.certify``, else None."""
+    if not cfg["output"].get("certify"):
+        return None
+    from ..engine.certify import certify
+    from ..engine.options import RunOptions
+
+    batch = {k for k, f in RunOptions.__dataclass_fields__.items() if f.metadata["batch"]} - {"law"}
+    try:
+        cert = certify(exp.robot, exp.estimate, exp.gains, law=exp.kwargs.get("law", "model_based"),
+                       **{k: v for k, v in exp.kwargs.items() if k in batch})
+    except ValueError as err:
+        raise config_error(err) from None
+    return [{"rho": float(r), "sigma": float(s), "rho_24": float(r24), "rho_method": m}
+            for r, s, r24, m in zip(cert.rho, cert.sigma, cert.rho_24, cert.rho_method)]
 
 
 def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = None) -> dict:
@@ -160,7 +183,8 @@ def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = No
     rho = job_rho(cfg, exp) if rho is None else rho
     diverged = [b for b in range(exp.batch) if result.diverged[b]]
     summary = save_run(outdir, result, exp.gain_sets, rho=rho, config=cfg, reference=exp.kwargs["reference"],
-                       extra_arrays=exp.grid, extra_summary={"diverged_runs": diverged},
+                       extra_arrays=exp.grid, extra_summary={"diverged_runs": diverged,
+                                                             **_certificates(cfg, exp)},
                        extra_files=_extra_files(exp, out["figures"]))
     path = outdir / ckpt.CHECKPOINT
     if path.is_file():

@@ -185,12 +185,18 @@ class IlcConf:
 class LawConf:
     """The learning laws (docs/laws.md)."""
 
-    kinds: List[str] = _list([_RUN["law"]])  # crossed with gain_sets x algorithms: model_based (3.2), pd
+    kinds: List[str] = _list([_RUN["law"]])  # crossed with gain_sets x algorithms: model_based (3.2), pd,
+    # gradient, norm_optimal, or a registered law's name
     # the pd law's gains on e and e': a number (times I), n numbers (the diagonal) or n x n; null: zeros
     gamma_p: Any = _RUN["gamma_p"]
     gamma_d: Any = _RUN["gamma_d"]
     q_cutoff: Optional[float] = _RUN["q_cutoff"]  # the Q filter's cutoff [Hz] on every run; null: no filter
     q_order: int = _RUN["q_order"]  # the Q filter's Butterworth order, 1 or 2
+    beta: float = _RUN["beta"]  # the gradient law's step size: u_k + beta J^T e, >= 0
+    weight_q: float = _RUN["weight_q"]  # the norm-optimal law's weight on ||e_{k+1}||^2, > 0
+    weight_r: float = _RUN["weight_r"]  # the norm-optimal law's weight on ||u_{k+1} - u_k||^2, > 0
+    cg_tol: float = _RUN["cg_tol"]  # the norm-optimal law's conjugate-gradient relative residual, > 0
+    cg_maxiter: int = _RUN["cg_maxiter"]  # the norm-optimal law's most conjugate-gradient steps
 
 
 @dataclass
@@ -199,6 +205,7 @@ class OutputConf:
     progress: bool = True  # progress bar over the iterations
     trajectory_every: int = 20  # keep every trial's positions every this many samples (Fig. 4); 0 = last only
     rho: bool = True  # compute rho of (2.4)
+    certify: bool = False  # each run's convergence certificate (jilc.certify) in summary.json's "certificates"
     checkpoint_every: int = 1  # save checkpoint.npz every this many iterations; 0 = never
 
 

@@ -6,6 +6,8 @@ from .batch import DTYPES as DTYPES
 from .batch import Batch as Batch
 from .batch import default_bounds as default_bounds
 from .batch import prepare as prepare
+from .certify import Certificate as Certificate
+from .certify import certify as certify
 from .gains import GAIN_FIELDS as GAIN_FIELDS
 from .gains import PAPER_GAINS as PAPER_GAINS
 from .gains import Gains as Gains

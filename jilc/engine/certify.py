@@ -15,9 +15,10 @@ map (:mod:`jilc.engine.smooth`, no stop); for a trial-level law it is
 v + L(-G v) (gradient: I - beta G^T G; norm-optimal: I - (w_q G^T G + w_r)^-1 w_q G^T G,
 both symmetric). The certificates per run:
 
-* ``sigma``: the largest singular value of M, by power iteration on M^T M (M^T by
-  ``jax.linear_transpose``); sigma < 1: ||u_k - u*||_2 decreases at every
-  iteration of the linearised trial (monotonic convergence);
+* ``sigma``: the largest singular value of M, by Lanczos on M^T M with full
+  reorthogonalisation (``iterations`` steps; M^T by ``jax.linear_transpose``);
+  sigma < 1: ||u_k - u*||_2 decreases at every iteration of the linearised trial
+  (monotonic convergence);
 * ``rho``: the spectral radius of M (asymptotic convergence iff < 1). Without a Q
   filter, M of a per-sample law is block lower triangular (causality: u_j acts on
   the samples after j, and on step_j through q''_j only), so its eigenvalues are
@@ -68,6 +69,7 @@ class Certificate(NamedTuple):
     rho_24: np.ndarray  # (2.4) along q_d: max_j ||I - Ahat A^-1||_2
     rho_method: tuple  # per run: "blocks", "symmetric" or "power"
     laws: tuple  # per run: its law's name
+    u_star: np.ndarray  # (B, N + 1, n) the feed-forward the trial is linearised at
 
     @property
     def monotonic(self) -> np.ndarray:
@@ -220,7 +222,7 @@ def _certify(st, p, key, iterations: int):
                           ) if per_sample else sigma
     mb = _blocks(st, p, u_star, lambda x: ModelBasedLaw().step(p.law, x))
     rho_24 = jnp.max(jnp.linalg.norm(mb, ord=2, axis=(-2, -1)), axis=0)
-    return rho_blocks, rho_power, sigma, rho_24
+    return rho_blocks, rho_power, sigma, rho_24, jnp.stack(u_star, -1)
 
 
 def certify(robot, estimate, gains, law="model_based", *, iterations: int = 200, seed: int = 0,
@@ -230,8 +232,9 @@ def certify(robot, estimate, gains, law="model_based", *, iterations: int = 200,
     Args:
       robot, estimate, gains: as for :func:`jilc.run_ilc` (any may be batched).
       law: the learning law, one name or one per run (as ``run_ilc``'s ``law``).
-      iterations: power-iteration steps (sigma is a lower bound that grows to the
-        largest singular value with them).
+      iterations: Lanczos and power-iteration steps (sigma is a lower bound that
+        grows to the largest singular value with them; exact once they reach the
+        N n inputs).
       seed: the power iteration's random start.
       **options: ``run_ilc``'s batch options (dt, T, gamma_p, gamma_d, q_cutoff,
         q_order, beta, weight_q, weight_r, cg_tol, cg_maxiter, law_params,
@@ -249,7 +252,7 @@ def certify(robot, estimate, gains, law="model_based", *, iterations: int = 200,
     with jax.enable_x64(True):
         batch = prepare(robot, estimate, gains, "ilc", law=law, **options)
         st, p = batch.st, batch.p
-        rho_blocks, rho_power, sigma, rho_24 = (np.asarray(x, np.float64) for x in _certify(
+        rho_blocks, rho_power, sigma, rho_24, u_star = (np.asarray(x, np.float64) for x in _certify(
             st, p, jax.random.PRNGKey(seed), iterations))
     codes = np.asarray(p.law.law)
     filtered = np.zeros(len(codes), bool) if p.law.q is None else np.asarray(p.law.q.on)
@@ -257,4 +260,5 @@ def certify(robot, estimate, gains, law="model_based", *, iterations: int = 200,
                    for c, f in zip(codes, filtered))
     rho = np.select([np.asarray(method) == "power", np.asarray(method) == "symmetric"], [rho_power, sigma],
                     rho_blocks)
-    return Certificate(rho=rho, sigma=sigma, rho_24=rho_24, rho_method=method, laws=batch.laws)
+    return Certificate(rho=rho, sigma=sigma, rho_24=rho_24, rho_method=method, laws=batch.laws,
+                       u_star=np.moveaxis(u_star, 1, 0))
