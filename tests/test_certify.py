@@ -124,3 +124,26 @@ def test_runs_agree_with_the_prediction(cert):
     assert err[0, -1] < 1e-2 * err[0, 0]
     finite = err[1][np.isfinite(err[1])]
     assert res.diverged[1] or finite[-1] > 10 * finite[0]
+
+
+def test_the_transient_growth_table_is_the_committed_measurement():
+    """docs/laws.md's transient-growth table is docs/results/transient.json's; plain ILC grew
+    >= 10x before it converged, BEA and CO stayed under 2x, and the certificate said
+    rho < 1 < sigma."""
+    import json
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    record = json.loads((root / "docs" / "results" / "transient.json").read_text())
+    text = (root / "docs" / "laws.md").read_text()
+    assert record["command"] in text and record["dt"] == pytest.approx(2 * np.pi / 628)
+    by = {r["algorithm"]: r for r in record["runs"]}
+    for name, label in (("bea", "BEA"), ("co", "CO"), ("ilc", "ilc")):
+        r, c = by[name], by[name]["certificate"]
+        assert r["growth"] == pytest.approx(max(r["max_error_norm"]) / r["max_error_norm"][0])
+        row = (f"| {label} | {r['iterations']} | {r['cut_trials']} | {r['growth']:.2f} | {c['rho']:.3f} | "
+               f"{c['sigma']:.2f} | {c['rho_24']:.3f} |")
+        assert row in text, row
+        assert r["converged"] and not r["diverged"] and c["rho"] < 1 < c["sigma"]
+    assert by["ilc"]["growth"] >= 10 and by["bea"]["growth"] < 2 and by["co"]["growth"] < 2
+    assert (root / "docs" / "figures" / "transient_growth.png").is_file()

@@ -73,9 +73,9 @@ def run_ilc(robot: Robot, estimate: Robot, gains: Gains, algorithm, **options) -
         per run.
       dtype: "float64" (default) or "float32", the precision of the simulation and
         of u on device (results come back as float64 arrays).
-      law: the learning law, "model_based" ((3.2) with ``gains.Lp``, ``gains.Lv``) or
-        "pd" (Arimoto's u_k + Gamma_p e + Gamma_d e'); one name or one per run
-        (docs/laws.md).
+      law: the learning law, "model_based" ((3.2) with ``gains.Lp``, ``gains.Lv``),
+        "pd" (Arimoto's u_k + Gamma_p e + Gamma_d e'), "gradient", "norm_optimal" or a
+        registered law's name (or object); one or one per run (docs/laws.md).
       gamma_p, gamma_d: the pd law's gain matrices on e = q_d - y and e' = q'_d - y',
         (n, n) or (B, n, n), entries finite and >= 0; None: zeros (P-type: no
         gamma_d; D-type: no gamma_p).
@@ -83,6 +83,14 @@ def run_ilc(robot: Robot, estimate: Robot, gains: Gains, algorithm, **options) -
         None for a run without it: u_{k+1} = Q(u_k + step), a zero-phase Butterworth
         low-pass over the whole grid after the trial; None (default): no filter.
       q_order: the Q filter's Butterworth order, 1 or 2 (default).
+      beta: the gradient law's step size (u_k + beta J^T e), >= 0, scalar or (B,).
+      weight_q, weight_r: the norm-optimal law's weights on ||e_{k+1}||^2 and
+        ||u_{k+1} - u_k||^2, > 0, scalar or (B,).
+      cg_tol: the relative residual, > 0, at which the norm-optimal law's conjugate
+        gradients stop (or after ``cg_maxiter`` steps).
+      cg_maxiter: the most conjugate-gradient steps, >= 1.
+      law_params: registered laws' own per-run parameters, ``{law name: value}``
+        (:meth:`jilc.engine.components.LearningLaw.params` reads each value).
       memory_budget: bytes (or "4G") the run may use, instead of what is measured
         (default ``$JILC_MEMORY_BUDGET``, else the free memory; see
         :mod:`jilc.engine.memory`). A batch that does not fit runs as a sequence of
