@@ -167,3 +167,9 @@ def test_bad_law_keys_are_one_line_errors_naming_the_key(overrides, key):
     with pytest.raises(ConfigError) as err:
         build_experiment(cfg)
     assert str(err.value).startswith(key) and "\n" not in str(err.value)
+
+
+def test_a_trial_level_law_runs_one_trial_per_call():
+    with pytest.raises(ValueError) as err:
+        jilc.run_ilc(ROBOT, ESTIMATE, GAINS, "ilc", law="gradient", pipeline=2, **SHORT)
+    assert str(err.value).startswith("pipeline: a trial-level law (law) runs one trial per call")
