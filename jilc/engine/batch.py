@@ -28,6 +28,10 @@ from .components.laws import LAWS, LawParams, ModelBasedLaw, ModelBasedParams, P
 from .components.plant import ACCELERATION, OUTPUT, PLACEMENTS, TORQUE, DisturbanceParams, Frozen, Plant, PlantParams
 from .components.registry import kinds_and_codes
 from .components.sensor import ExactSensor
+from .components import actuator as actuator_
+from .components import randomness
+from .components.sensor import DERIVATIVES, Encoder, SensorParams
+from .components.variation import Repeating, VariationParams, Varying
 from .components.stop_rules import STOP_RULES, StopParams
 from .gains import GAIN_FIELDS, Gains, gain_matrices
 from .thresholds import CHUNK, SMALL_BATCH, SMALL_CHUNK
@@ -85,6 +89,11 @@ class Params(NamedTuple):
     law: LawParams  # the run's learning law, its gains, the Q filter's coefficients
     mu: jnp.ndarray  # (B,) accuracy goal
     guard: jnp.ndarray  # (B,) divergence guard on |q|, |q'|
+    # --- the real arm (docs/robust.md); None where the batch has none of it ---
+    actuator: actuator_.ActuatorParams | None = None  # torque limits
+    sensor: SensorParams | None = None  # the encoder's sigma, quantum, derivative filter
+    variation: VariationParams | None = None  # the trial-varying disturbances
+    key: jnp.ndarray | None = None  # (2, B) uint32: each run's key (randomness.keys of its seed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,6 +118,13 @@ class Static:
     stop_rules: tuple  # the stop rule kinds present in the batch (Params.stop.rule indexes them)
     laws: tuple  # the learning law kinds present in the batch (Params.law.law indexes them)
     q_order: int = 0  # the Q filter's Butterworth order; 0: no run of the batch filters
+    actuator: object = actuator_.Ideal()  # the actuator (components/actuator.py)
+    variation: Repeating = Repeating()  # the trial-varying disturbances (components/variation.py)
+
+    @property
+    def draws(self) -> bool:
+        """A trial of the batch draws random numbers (components/randomness.py)."""
+        return self.sensor.noisy or self.variation.any
 
     @property
     def samples(self) -> int:
@@ -221,6 +237,19 @@ def prepare(
     gamma_d=None,
     q_cutoff=None,
     q_order: int = 2,
+    torque_limit=None,
+    sensor: str = "exact",
+    sensor_sigma=0.0,
+    sensor_quantum=0.0,
+    derivative: str = "savgol",
+    savgol_window: int = 21,
+    savgol_order: int = 3,
+    derivative_cutoff=None,
+    seed=0,
+    eta_amplitude_sigma=0.0,
+    noise_torque_sigma=0.0,
+    noise_torque_cutoff=None,
+    initial_error_sigma=0.0,
 ) -> Batch:
     """Validate the arguments of :func:`run_ilc` and build the batch (see there)."""
     n, algos = _check_model(robot, estimate, algorithm, dtype)
@@ -241,6 +270,10 @@ def prepare(
         *([] if co_margin is None else [_leading(co_margin, 0)]),
         *([] if bounds is None else [_leading(bounds[0], 1), _leading(bounds[1], 1)]),
         *_law_sizes(law, gamma_p, gamma_d, q_cutoff),
+        *(_leading(x, 1) for x in (torque_limit, sensor_sigma, sensor_quantum, noise_torque_sigma,
+                                    initial_error_sigma) if x is not None),
+        *(_leading(x, 0) for x in (seed, eta_amplitude_sigma, derivative_cutoff, noise_torque_cutoff)
+          if x is not None),
     )
     mats = [np.broadcast_to(m, (B, n, n)).copy() for m in mats]
     algos = algos * B if len(algos) == 1 else algos
@@ -265,6 +298,9 @@ def prepare(
     laws, law_p, law_names, q_order = _law_part(law, gamma_p, gamma_d, q_cutoff, q_order, B, n, T / N, N,
                                                 ModelBasedParams(Lp=_nested(mats[2], dtype), Lv=_nested(mats[3], dtype)),
                                                 diagonal, dtype)
+    real = _real_arm(B, n, N, T / N, dtype, torque_limit, sensor, sensor_sigma, sensor_quantum, derivative,
+                     savgol_window, savgol_order, derivative_cutoff, seed, eta_amplitude_sigma, noise_torque_sigma,
+                     noise_torque_cutoff, initial_error_sigma)
     st = Static(
         n=n, N=N, dt_eff=T / N, substeps=substeps, tie=True, dtype=dtype,
         chunk=min(SMALL_CHUNK if B <= SMALL_BATCH else CHUNK, N + 1),
@@ -273,8 +309,8 @@ def prepare(
                     closed_form=closed_form.mismatch(robot) is None
                     and closed_form.mismatch(estimate, "estimate") is None),
         estimate=Frozen(estimate_fixed), shared_kinematics=_same_kinematics(robot, estimate, B),
-        sensor=ExactSensor(), feedback=ComputedTorque(diagonal=diagonal), stop_rules=rules,
-        laws=laws, q_order=q_order,
+        sensor=real["sensor"], feedback=ComputedTorque(diagonal=diagonal), stop_rules=rules,
+        laws=laws, q_order=q_order, actuator=real["actuator"], variation=real["variation"],
     )
     f = lambda x: jnp.asarray(x, dtype)
     p = Params(
@@ -286,7 +322,7 @@ def prepare(
         stop=StopParams(rule=jnp.asarray(rule_codes, jnp.int32), eps=f(eps_b),
                         q_min=tuple(f(q_min[:, i]) for i in range(n)), q_max=tuple(f(q_max[:, i]) for i in range(n))),
         law=law_p,
-        mu=f(mu_b), guard=f(guard_b),
+        mu=f(mu_b), guard=f(guard_b), **real["params"],
     )
     return Batch(st=st, p=p, algorithms=tuple(algos), gains=Gains(*mats), eps=eps_b, mu=mu_b,
                  q_min=q_min, q_max=q_max, disturbance_scale=scale_b, placements=tuple(places), laws=law_names)
@@ -417,3 +453,106 @@ def _q_part(q_cutoff, q_order, B: int, dt_eff: float, N: int, dtype: str) -> tup
     if N + 1 <= q_filter.edge(q_order):
         raise ValueError(f"q_cutoff: the Q filter needs more than {q_filter.edge(q_order)} samples, got N + 1 = {N + 1}")
     return int(q_order), q_filter.params(q_order, cut, dt_eff, dtype)
+
+
+# --- the real arm: actuator limits, encoder, trial-varying disturbances, seeds ---------
+# (docs/robust.md; components/actuator.py, sensor.py, variation.py, randomness.py)
+
+
+def _per_joint(value, B: int, n: int, name: str, allow_inf: bool = False) -> np.ndarray:
+    """A number, n numbers or (B, n) as a (B, n) float array, each finite (or +inf) and >= 0."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape in ((), (n,)):
+        a = np.broadcast_to(a, (B, n)).copy()
+    elif a.shape != (B, n):
+        raise ValueError(f"{name}: expected a number, {n} numbers or shape {(B, n)}, got shape {a.shape}")
+    ok = (np.isfinite(a) | (allow_inf & np.isposinf(a))) & (a >= 0) if allow_inf else np.isfinite(a) & (a >= 0)
+    if not ok.all():
+        raise ValueError(f"{name}: must be {'>= 0 (inf: no limit)' if allow_inf else 'finite and >= 0'}, "
+                         f"got {float(a[~ok][0])!r}")
+    return a
+
+
+def _seeds(seed, B: int) -> np.ndarray:
+    """Each run's integer seed (B,), checked."""
+    a = np.asarray(seed)
+    if a.dtype == bool or not np.issubdtype(a.dtype, np.integer) or a.shape not in ((), (B,)):
+        raise ValueError(f"seed: must be an integer or {B} integers, got {seed!r}")
+    a = np.broadcast_to(a, (B,)).astype(np.int64)
+    if ((a < 0) | (a >= 2 ** 32)).any():
+        raise ValueError(f"seed: must be in [0, 2**32), got {int(a[(a < 0) | (a >= 2 ** 32)][0])!r}")
+    return a
+
+
+def _lowpass(cutoff, B: int, dt_eff: float, N: int, name: str, dtype: str):
+    """The order-2 zero-phase Butterworth at ``cutoff`` [Hz] (B,) in (0, Nyquist)."""
+    cut = _per_run(cutoff, B, name)
+    nyquist = 0.5 / dt_eff
+    bad = ~(np.isfinite(cut) & (cut > 0) & (cut < nyquist))
+    if bad.any():
+        raise ValueError(f"{name}: must be in (0, Nyquist 1/(2 dt_eff) = {nyquist:g} Hz), got {float(cut[bad][0])!r}")
+    if N + 1 <= q_filter.edge(2):
+        raise ValueError(f"{name}: the low-pass needs more than {q_filter.edge(2)} samples, got N + 1 = {N + 1}")
+    return q_filter.params(2, cut, dt_eff, dtype)
+
+
+def _real_arm(B, n, N, dt_eff, dtype, torque_limit, sensor, sensor_sigma, sensor_quantum, derivative,
+              savgol_window, savgol_order, derivative_cutoff, seed, eta_amplitude_sigma, noise_torque_sigma,
+              noise_torque_cutoff, initial_error_sigma) -> dict:
+    """The kinds and per-run leaves of the actuator, the sensor, the trial-varying
+    disturbances and the seeds; every option off gives the paper's (nothing compiled)."""
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    joints = lambda a: tuple(f(a[:, i]) for i in range(n))  # noqa: E731
+    params, out = {}, {}
+    if torque_limit is None:
+        out["actuator"] = actuator_.Ideal()
+    else:
+        out["actuator"] = actuator_.Saturating()
+        params["actuator"] = actuator_.ActuatorParams(
+            tau_max=joints(_per_joint(torque_limit, B, n, "torque_limit", allow_inf=True)))
+    if sensor not in ("exact", "encoder"):
+        raise ValueError(f"sensor: unknown name {sensor!r}; expected one of ['exact', 'encoder']")
+    sigma = _per_joint(sensor_sigma, B, n, "sensor_sigma")
+    quantum = _per_joint(sensor_quantum, B, n, "sensor_quantum")
+    if sensor == "exact":
+        if sigma.any() or quantum.any():
+            raise ValueError("sensor: sensor_sigma and sensor_quantum need sensor='encoder', got 'exact'")
+        out["sensor"] = ExactSensor()
+    else:
+        if derivative not in DERIVATIVES:
+            raise ValueError(f"derivative: unknown name {derivative!r}; expected one of {list(DERIVATIVES)}")
+        window = check_positive_int(savgol_window, "savgol_window")
+        order = check_positive_int(savgol_order, "savgol_order")
+        if derivative == "savgol" and not (window % 2 == 1 and 2 <= order < window <= N + 1):
+            raise ValueError(f"savgol_window: must be odd, > savgol_order={order} >= 2 and <= N + 1 = {N + 1}, "
+                             f"got {window!r}")
+        lowpass = None
+        if derivative == "lowpass":
+            if derivative_cutoff is None:
+                raise ValueError("derivative_cutoff: the 'lowpass' derivative needs a cutoff [Hz], got None")
+            lowpass = _lowpass(derivative_cutoff, B, dt_eff, N, "derivative_cutoff", dtype)
+        if N + 1 < 3:
+            raise ValueError(f"sensor: the encoder's rates need N + 1 >= 3 samples, got {N + 1}")
+        out["sensor"] = Encoder(derivative=derivative, window=window, polyorder=order, quantised=bool(quantum.any()))
+        params["sensor"] = SensorParams(sigma=joints(sigma), quantum=joints(quantum), lowpass=lowpass)
+    amp = _per_run(eta_amplitude_sigma, B, "eta_amplitude_sigma")
+    if not (np.isfinite(amp) & (amp >= 0)).all():
+        raise ValueError(f"eta_amplitude_sigma: must be finite and >= 0, got {float(amp[~(amp >= 0)][0])!r}")
+    w = _per_joint(noise_torque_sigma, B, n, "noise_torque_sigma")
+    q0 = _per_joint(initial_error_sigma, B, n, "initial_error_sigma")
+    if not (amp.any() or w.any() or q0.any()):
+        out["variation"] = Repeating()
+    else:
+        lowpass = None
+        if w.any():
+            if noise_torque_cutoff is None:
+                raise ValueError("noise_torque_cutoff: the noise torque needs a band [Hz], got None")
+            lowpass = _lowpass(noise_torque_cutoff, B, dt_eff, N, "noise_torque_cutoff", dtype)
+        out["variation"] = Varying(amplitude=bool(amp.any()), torque=bool(w.any()), initial=bool(q0.any()))
+        params["variation"] = VariationParams(amplitude=f(amp), torque=joints(w), torque_lowpass=lowpass,
+                                              initial=joints(q0))
+    seeds = _seeds(seed, B)
+    if out["sensor"].noisy or out["variation"].any:
+        params["key"] = randomness.keys(seeds)
+    out["params"] = params
+    return out

@@ -47,6 +47,7 @@ class Carry(NamedTuple):
     stop_joint: jax.Array  # (B,) int32 joint that cut the trial (0-based), -1 if none
     cylinder: Excursion  # outside the BEA hypercylinder ||e|| >= eps
     box: Excursion  # outside the CO box
+    saturated: jax.Array | None = None  # (B,) int32 measured samples with a command beyond its limit
 
     @property
     def alive(self) -> jax.Array:
@@ -63,6 +64,7 @@ class TrialStats(NamedTuple):
     diverged: jax.Array  # (B,) bool
     cylinder: Excursion  # worst excursion outside the eps-hypercylinder
     box: Excursion  # worst excursion outside the CO box
+    saturated: jax.Array | None = None  # (B,) int32 measured samples saturated (None: no limits)
 
 
 class Packing(NamedTuple):

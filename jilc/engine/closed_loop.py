@@ -28,9 +28,10 @@ import jax.numpy as jnp
 from ..model import _linalg as la
 from ..model import closed_form as cf
 from ..model import dynamics as dyn
+from .components import actuator as actuator_
 from .components import plant as plant_
 from .components.plant import ACCELERATION, TORQUE
-from .components.sensor import measure
+from .components.sensor import measure, read
 from .integrate import rk4_stages
 from .signals import stage_signals
 from .thresholds import UNROLL_SUBSTEPS
@@ -68,6 +69,7 @@ class Stage(NamedTuple):
     ydd: list  # n x (B,) measured acceleration y'' (the learning update's q''_j)
     ahead: list | None  # n x (B,) q' + a q'' (the next RK4 stage's velocity, when asked for)
     fb: list  # n x (B,) the feedback torque (3.1) (what a recording reads; otherwise unused)
+    saturated: object = None  # (B,) bool: some joint's command beyond its limit (a saturating actuator)
 
 
 def _inertias(st, m: Models, q, qd, y, trig, trig_hat) -> tuple:
@@ -83,7 +85,7 @@ def _inertias(st, m: Models, q, qd, y, trig, trig_hat) -> tuple:
     return A, dyn.mass_matrix_entries(m.estimate, chain_hat), bias, fric
 
 
-def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None, ahead=None) -> Stage:
+def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None, ahead=None, w=None) -> Stage:
     """The closed loop at one stage: true q'' under u_k(t_j) + feedback (3.1) + disturbance
     (3.7); also Ahat(y).
 
@@ -99,6 +101,8 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
       extra: values of the caller's materialised with the stage's fusion.
       ahead: a step a for which the stage also returns q' + a q'' (the next RK4 stage's
         velocity; n <= 3, else None).
+      w: the sample's draws (:class:`jilc.engine.components.randomness.SampleDraw`),
+        held over the sample interval: the sensor's noise, the noise torque; None: none.
 
     Returns:
       :class:`Stage`. With ``st.tie`` the stage is one multi-output fusion: kinematics,
@@ -112,6 +116,8 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
     if eta is None:
         eta = plant_.scaled_disturbance(d, eta_t)
     y, yd, ydd_offset = measure(st.plant, d, sig, q, qd)  # the controller sees the measured output only
+    if w is not None:  # an encoder's reading of y (noise held over the sample, quantised)
+        y = read(st.sensor, p.sensor, y, w.noise)
     trig = [la.sincos(qi) for qi in q]
     trig_hat = trig if y is q else [la.sincos(yi) for yi in y]
     A, Ahat, bias, fric = _inertias(st, m, q, qd, y, trig, trig_hat)
@@ -119,10 +125,13 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
     ed = [qd_d[i] - yd[i] for i in range(n)]
     fb = st.feedback.torque(p.feedback, Ahat, e, ed, qdd_d)  # (3.1)
     torque = plant_.placed(st.plant, d, TORQUE, eta)
+    if w is not None and w.torque is not None:  # the trial's noise torque, after the actuator
+        torque = w.torque if torque is None else [torque[i] + w.torque[i] for i in range(n)]
+    tau, saturated = actuator_.command(st.actuator, p.actuator, u_j, fb)  # u_k(t_j) + u_fb at the joints
     if torque is None:
-        rhs = [u_j[i] + fb[i] - bias[i] - fric[i] for i in range(n)]  # (2.1)
+        rhs = [tau[i] - bias[i] - fric[i] for i in range(n)]  # (2.1)
     else:
-        rhs = [u_j[i] + fb[i] + torque[i] - bias[i] - fric[i] for i in range(n)]
+        rhs = [tau[i] + torque[i] - bias[i] - fric[i] for i in range(n)]
     Ahat_low = la.lower(Ahat) if keep_Ahat else None
 
     def accelerate(qdd, eta, scale=1.0):  # torque A(q) eta: q'' gains eta itself
@@ -138,16 +147,16 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
         # q' + a q'' divides again: a division with two users would leave the fusion
         v_ahead = None if ahead is None else [
             qd[i] + x for i, x in enumerate(accelerate([(ahead * x) / det for x in num], eta, ahead))]
-        qdd, v_ahead, Ahat_low, eta, extra = la.tie((qdd, v_ahead, Ahat_low, eta, extra))
+        qdd, v_ahead, Ahat_low, eta, extra, saturated = la.tie((qdd, v_ahead, Ahat_low, eta, extra, saturated))
     else:  # Cholesky: n square roots and divisions, each materialised by a tie
-        A_low, rhs, Ahat_low, eta, extra = la.tie((la.lower(A), rhs, Ahat_low, eta, extra))
+        A_low, rhs, Ahat_low, eta, extra, saturated = la.tie((la.lower(A), rhs, Ahat_low, eta, extra, saturated))
         qdd, v_ahead = la.tie(accelerate(la.spd_solve(la.symmetric(A_low), rhs), eta)), None
     Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
     ydd = qdd if ydd_offset is None else [qdd[i] + ydd_offset[i] for i in range(n)]
-    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead, fb)
+    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead, fb, saturated)
 
 
-def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None):
+def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None):
     """One RK4 step of h = dt / substeps of the closed loop with u_k(t_j) held.
 
     ``sig`` are the signals at the step's start, middle and end; ``qdd`` the first
@@ -159,7 +168,7 @@ def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None):
     which = (0, 1, 1, 2)  # the signal of each stage time (RK4 nodes 0, 1/2, 1/2, 1)
 
     def field(i, y, eta):
-        out = stage(st, p, m, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None)
+        out = stage(st, p, m, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None, w=w)
         return (y[1], out.qdd), out.eta
 
     h = st.dt_eff / st.substeps
@@ -169,7 +178,7 @@ def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None):
     return list(q), list(qd)
 
 
-def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None):
+def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None):
     """``substeps`` RK4 steps from t_j = ``t`` (ZOH of u_k(t_j)) to t_{j+1}; ``qdd`` = q''_j
     and ``qd2`` = q'_j + h/2 q''_j (h = dt / substeps) when the caller has them.
 
@@ -179,14 +188,15 @@ def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None):
     """
     if st.substeps <= UNROLL_SUBSTEPS:
         for s in range(st.substeps):
-            q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, *((qdd, qd2) if s == 0 else ()))
+            q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, *((qdd, qd2) if s == 0 else (None, None)),
+                                w=w)
         return q, qd
-    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd, qd2)
+    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd, qd2, w=w)
     h = st.dt_eff / st.substeps
 
     def substep(s, state):
         sig_s = stage_signals(st, t + s.astype(st.dtype) * h, 1)
-        q_s, qd_s = rk4_substep(st, p, m, u_j, sig_s, state[0], state[1])
+        q_s, qd_s = rk4_substep(st, p, m, u_j, sig_s, state[0], state[1], w=w)
         return tuple(q_s), tuple(qd_s)
 
     q, qd = jax.lax.fori_loop(1, st.substeps, substep, (tuple(q), tuple(qd)))

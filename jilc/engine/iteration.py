@@ -18,17 +18,26 @@ import jax
 import jax.numpy as jnp
 
 from .batch import Params, Static
-from .components import q_filter
+from .components import q_filter, randomness
+from .measured import update as measured_update
 from .parallel import runs_last
 from .pipeline import pipelined_iterations
-from .trial import initial_carry, make_trial, reached_goal, trial_stats
+from .trial import initial_carry, make_trial, models, reached_goal, trial_stats
 
 __all__ = ["batched_iteration", "compile_count"]
 
 
-def _one_iteration(st: Static, p: Params, u, active, last, record, learn, q_base):
+def _one_iteration(st: Static, p: Params, u, active, last, record, learn, q_base, trial=None):
     """:func:`batched_iteration` of the runs at hand (all of them, or one device's)."""
-    u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn, q_base)
+    draws = randomness.draw(st, p, trial) if st.draws else None
+    p = randomness.with_amplitude(p, draws)  # this trial's amplitude of eta
+    if learn and st.sensor.offline:  # the update from the trial's measured samples
+        _, stats, y = make_trial(st)(p, u, active, True, False, None, draws)
+        u_next = measured_update(st, p, models(st, p), u, y, stats.j_star, active)
+        q_traj = (tuple(jnp.where(active, yi, qi) for yi, qi in zip(y, q_base)) if q_base is not None else y) \
+            if record else None
+    else:
+        u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn, q_base, draws)
     if learn and st.q_order:  # u_{k+1} = Q(u_k + step) on the whole grid (docs/laws.md)
         u_next = q_filter.apply(st.q_order, p.law.q, u_next, st.N)
     goal = reached_goal(st, p, stats, active)
@@ -43,7 +52,8 @@ def _runs_last(tree):
 
 
 @functools.partial(jax.jit, static_argnames=("st", "record", "learn", "mesh"), donate_argnames=("u", "q_base"))
-def batched_iteration(st: Static, p: Params, u, active, last, record=False, learn=True, q_base=None, mesh=None):
+def batched_iteration(st: Static, p: Params, u, active, last, record=False, learn=True, q_base=None, mesh=None,
+                      trial=None):
     """Trial k and update for the whole batch; runs that finish keep their u_k.
 
     Args:
@@ -60,19 +70,23 @@ def batched_iteration(st: Static, p: Params, u, active, last, record=False, lear
         (:class:`jilc.engine.parallel.DeviceLayout`): every device runs the trial of
         its own runs, its own loop ending when none of them is alive, with no
         communication between the devices (the runs are independent).
+      trial: (B,) int32, each run's trial index k (the draws of a batch with
+        randomness, :mod:`jilc.engine.components.randomness`); None without any.
 
     Returns:
       (u_{k+1}, TrialStats, goal (B,), recorded positions or None).
     """
     one = functools.partial(_one_iteration, st, record=record, learn=learn)
+    if st.draws and trial is None:
+        raise ValueError("trial: a batch with random draws needs each run's trial index")
     if mesh is None:
-        return one(p, u, active, last, q_base=q_base)
-    args = (p, u, active, last, q_base)
+        return one(p, u, active, last, q_base=q_base, trial=trial)
+    args = (p, u, active, last, q_base, trial)
     # the outputs' shapes without tracing the trial twice: u_{k+1} and the positions
     # are shaped as u, the goal as ``active``, the statistics as those of sample 0
     stats = jax.eval_shape(lambda a: trial_stats(initial_carry(st, a)), active)
     out = (u, stats, active, u if record else None)
-    return jax.shard_map(lambda *a: one(*a[:4], q_base=a[4]), mesh=mesh, in_specs=_runs_last(args),
+    return jax.shard_map(lambda *a: one(*a[:4], q_base=a[4], trial=a[5]), mesh=mesh, in_specs=_runs_last(args),
                          out_specs=_runs_last(out), check_vma=False)(*args)
 
 

@@ -180,6 +180,10 @@ def plan(batch: Batch, options: RunOptions, machine: Machine | None = None) -> E
         if options.pipeline not in (None, 1):
             raise ValueError(f"pipeline: the Q filter (q_cutoff) runs one trial per call, got pipeline={P}")
         P = 1
+    if st.draws or st.sensor.offline:  # the real arm (docs/robust.md): one trial per call
+        if options.pipeline not in (None, 1):
+            raise ValueError(f"pipeline: a batch with random draws or an encoder runs one trial per call, got pipeline={P}")
+        P = 1
     if P > 1 and (traj_every or used > 1):
         raise ValueError(f"pipeline: {P} trials per call need one device and save_trajectories=0")
     split = subbatches(B, st.N, st.n, K, M, devices=used, checkpoint=checkpoint, resume_from=resume,

@@ -48,6 +48,8 @@ class IlcResult:
       dt: the effective sample step T / N [s].
       substeps: RK4 steps per sample.
       wall_time: seconds spent in :func:`jilc.run_ilc`.
+      saturated_time: (B, K) per trial, the time [s] some joint's command was beyond
+        its torque limit (0 without limits; docs/robust.md).
     """
 
     algorithm: tuple  # (B,) str
@@ -76,6 +78,7 @@ class IlcResult:
     dt: float  # effective sample step T / N
     substeps: int
     wall_time: float  # seconds spent in run_ilc
+    saturated_time: np.ndarray | None = None  # (B, K) time [s] a command was beyond its limit
 
     @property
     def batch(self) -> int:

@@ -56,6 +56,7 @@ class LoopState(NamedTuple):
     excursion: np.ndarray | None = None  # (B, K, 6): cylinder (excess, samples, joint), box (same)
     q_last: np.ndarray | None = None  # (B, N+1, n) with saved trajectories
     traj: np.ndarray | None = None  # (B, K, M, n) with saved trajectories
+    saturated: np.ndarray | None = None  # (B, K) time [s] some joint's command was beyond its limit
 
     @staticmethod
     def shapes(B: int, N: int, n: int, K: int, M: int = 0) -> dict:
@@ -79,6 +80,7 @@ class LoopState(NamedTuple):
             excursion=np.full((B, K, 6), np.nan),
             q_last=np.zeros((B, N + 1, n)) if M else None,
             traj=np.full((B, K, M, n), np.nan) if M else None,
+            saturated=np.full((B, K), np.nan),
         )
 
     def to_dict(self) -> dict:
@@ -95,6 +97,9 @@ class LoopState(NamedTuple):
                 raise ValueError(f"resume_from.{key}: shape {got} does not fit this run "
                                  f"(expected {shape}); the checkpoint is of another config")
             fields[key] = np.array(state[key])
+        # the time saturated (docs/robust.md): absent from a checkpoint written before it existed
+        fields["saturated"] = (np.array(state["saturated"]) if np.shape(state.get("saturated")) == (B, K)
+                               else np.full((B, K), np.nan))
         return cls(**fields)
 
     def runs(self, idx) -> "LoopState":
@@ -137,6 +142,9 @@ class LoopState(NamedTuple):
         if q_k is not None:
             self.q_last[idx] = q_k[idx]
             self.traj[idx, k] = q_k[idx][:, traj_idx]
+        if self.saturated is not None:  # 0 without limits: an ideal actuator never saturates
+            sat = getattr(stats, "saturated", None)
+            self.saturated[idx, k] = 0.0 if sat is None else np.asarray(sat, np.float64)[idx] * st.dt_eff
         self.iterations[idx] = k
         self.converged[:] |= goal
         self.diverged[:] |= div & self.active
@@ -170,4 +178,5 @@ def final_result(batch: Batch, s: LoopState, u_final, q_last, traj_idx, start: f
         gains=batch.gains, eps=batch.eps, mu=batch.mu, q_min=batch.q_min, q_max=batch.q_max,
         disturbance_scale=batch.disturbance_scale, dt=st.dt_eff, substeps=st.substeps,
         wall_time=time.perf_counter() - start,
+        saturated_time=None if s.saturated is None else s.saturated[:, :K_run],
     )

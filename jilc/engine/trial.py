@@ -37,7 +37,8 @@ from .chunks import scan_chunks
 from .closed_loop import Models, advance, models, stage
 from .components import laws
 from .components.registry import select
-from .components.sensor import measure
+from .components.randomness import sample_rows
+from .components.sensor import measure, read
 from .signals import signals, stage_signals
 from .statistics import excursions, no_excursion, observe, reached_goal, trial_stats, update_statistics
 from .thresholds import UNROLL_SUBSTEPS
@@ -50,11 +51,14 @@ SAMPLE_STEPS = ("signals", "observe", "closed_loop", "stop_rule", "statistics", 
                 "carry")
 
 
-def initial_carry(st, active) -> Carry:
-    """The carry at sample 0 of a trial: x_k(0) = x_d(0) (3.4); inactive runs FINISHED."""
+def initial_carry(st, active, initial=None) -> Carry:
+    """The carry at sample 0 of a trial: x_k(0) = x_d(0) (3.4), or q_k(0) = q_d(0) +
+    ``initial`` (n x (B,), the trial's initial-state error); inactive runs FINISHED."""
     n, B = st.n, active.shape[0]
     q_d0, qd_d0 = signals(st, jnp.asarray(0.0, st.dtype))[:2]
     q0 = tuple(jnp.broadcast_to(q_d0[i], (B,)) for i in range(n))
+    if initial is not None:
+        q0 = tuple(q0[i] + initial[i] for i in range(n))
     return Carry(
         q=q0, qd=tuple(jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)),
         max_abs=tuple(jnp.zeros((B,), st.dtype) for _ in range(n)),
@@ -62,6 +66,7 @@ def initial_carry(st, active) -> Carry:
         status=jnp.where(active, Status.ALIVE, Status.FINISHED).astype(jnp.int32),
         j_star=jnp.full((B,), st.N + 1, jnp.int32), stop_joint=jnp.full((B,), -1, jnp.int32),
         cylinder=no_excursion(st.dtype, B), box=no_excursion(st.dtype, B),
+        saturated=jnp.zeros((B,), jnp.int32) if st.actuator.limits else None,
     )
 
 
@@ -92,12 +97,13 @@ def stop_check(st, p, obs, q, qd, qdd, sample_alive) -> tuple:
     return cut, diverged, joint
 
 
-def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None):
+def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
     """Sample j of every run: the named steps of the module doc; returns (carry, u_{k+1}(t_j)).
 
     ``j`` is the sample index, a scalar or one per run (a pipeline's trials are at
     different samples, see ``engine/pipeline.py``); ``on_grid`` (B,) marks the runs
-    whose j is a sample of the grid (default: j <= N).
+    whose j is a sample of the grid (default: j <= N); ``w`` the sample's draws
+    (:class:`jilc.engine.components.randomness.SampleDraw`), None without any.
     """
     n = st.n
     with jax.named_scope("signals"):
@@ -106,12 +112,14 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None):
     with jax.named_scope("observe"):
         alive = c.alive & ((j <= st.N) if on_grid is None else on_grid)  # samples past N only pad the last chunk
         y = measure(st.plant, p.plant.disturbance, sig[0], list(c.q), list(c.qd))[0]
+        if w is not None:
+            y = read(st.sensor, p.sensor, y, w.noise)  # the encoder's reading
         # ||e|| of the sampled output is materialised with the first stage (a square
         # root with several users would be a kernel of its own).
         norm_e = jnp.sqrt(sum((sig[0][0][i] - y[i]) ** 2 for i in range(n)))
     with jax.named_scope("closed_loop"):
         x = stage(st, p, m, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=laws.needs_Ahat(st.laws), extra=norm_e,
-                  ahead=0.5 * (st.dt_eff / st.substeps))
+                  ahead=0.5 * (st.dt_eff / st.substeps), w=w)
     obs = observe(p.stop, y, x.e, x.extra)
     with jax.named_scope("stop_rule"):
         cut, diverged, joint = stop_check(st, p, obs, c.q, c.qd, x.qdd, alive)
@@ -130,13 +138,14 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None):
     with jax.named_scope("learning_law"):
         u_next = laws.update(st.laws, p.law, u_j, x, learns)  # each run's law, by its code
     with jax.named_scope("integrate"):
-        q_new, qd_new = advance(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t, x.ahead)
+        q_new, qd_new = advance(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t, x.ahead, w=w)
     with jax.named_scope("carry"):
         c = Carry(
             q=tuple(jnp.where(learns, q_new[i], c.q[i]) for i in range(n)),  # frozen after j*
             qd=tuple(jnp.where(learns, qd_new[i], c.qd[i]) for i in range(n)),
             max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status,
             j_star=j_star, stop_joint=stop_joint, cylinder=cylinder, box=box,
+            saturated=None if x.saturated is None else c.saturated + (sampled & x.saturated).astype(jnp.int32),
         )
         if st.tie:  # what the sample emits, in three more fusions of at most 7 outputs (one
             # fusion of all of them, of two dtypes, compiles to scalar code; these vectorise)
@@ -151,7 +160,7 @@ def make_trial(st):
     """The pure trial function for the static configuration ``st`` (see the module doc)."""
     n = st.n
 
-    def trial(p, u, active, record: bool, learn: bool = True, q_base=None):
+    def trial(p, u, active, record: bool, learn: bool = True, q_base=None, draws=None):
         """One trial k for every run; returns (u_{k+1}, TrialStats, q trajectory or None).
 
         With ``learn`` False the trial only measures (u_{k+1} is u_k, and no second
@@ -163,14 +172,18 @@ def make_trial(st):
           q_base: with ``record``, n arrays (samples, B) that the recorded positions
             are written into for the active runs; the inactive runs' columns are
             returned as they came (default zeros).
+          draws: the trial's random draws (:func:`jilc.engine.components.randomness.draw`),
+            None without any.
         """
         C = st.chunk
         m = models(st, p)
         table = packing(st, active)
+        rows = sample_rows(draws)
 
         def body(packed, xs):
-            j, u_j = xs
-            c, u_next = sample(st, p, m, table.unpack(packed), j, list(u_j))
+            j, u_j, w_j = xs
+            w_j = None if w_j is None else type(w_j)(*[None if x is None else list(x) for x in w_j])
+            c, u_next = sample(st, p, m, table.unpack(packed), j, list(u_j), w=w_j)
             # one (n, B) row per sample: one write of the scan's output instead of n; a
             # recording trial's (2n, B) row adds the carry's (already materialised)
             # recorded positions
@@ -181,7 +194,9 @@ def make_trial(st):
             start = k * C
             js = start + jnp.arange(C, dtype=jnp.int32)
             u_c = tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u)
-            packed, rows_c = jax.lax.scan(body, packed, (js, u_c))
+            w_c = None if rows is None else jax.tree_util.tree_map(
+                lambda x: jax.lax.dynamic_slice_in_dim(x, start, C), rows)
+            packed, rows_c = jax.lax.scan(body, packed, (js, u_c, w_c))
             u_c = tuple(rows_c[:, i] for i in range(n))
             q_c = tuple(rows_c[:, n + i] for i in range(n)) if record else None
             if learn:
@@ -193,7 +208,7 @@ def make_trial(st):
             return packed, u_next, traj
 
         # Samples never reached keep u_k (no learning at or after j*).
-        state = (table.pack(initial_carry(st, active)),
+        state = (table.pack(initial_carry(st, active, None if draws is None else draws.initial)),
                  tuple(jnp.copy(x) for x in u) if learn else None,
                  (tuple(jnp.zeros_like(x) for x in u) if q_base is None else tuple(q_base)) if record else None)
         k_end, (packed, u_next, q_traj) = scan_chunks(chunk, lambda s: table.unpack(s[0]).alive,

@@ -118,12 +118,22 @@ class OnDevices:
         """u on the devices -> (N+1, B, n) float64 on the host (a checkpoint's layout)."""
         return np.stack([np.asarray(self.layout.take(x)[: self.st.N + 1], np.float64) for x in u], axis=-1)
 
-    def measure(self, u) -> np.ndarray:
+    def measure(self, u, iterations=None) -> np.ndarray:
         """The positions (B, N+1, n) of one measuring trial of every run with the
-        feed-forward ``u`` (donated: take its host copy first)."""
+        feed-forward ``u`` (donated: take its host copy first); ``iterations`` (B,) each
+        run's last trial index (its draws, with randomness, are that trial's)."""
         everyone = self.mask(np.ones((self.B,), bool))
-        _, _, _, q = batched_iteration(self.st, self.p, u, everyone, True, record=True, learn=False, mesh=self.mesh)
+        trial = None if iterations is None else self.trials(np.maximum(iterations, 0))
+        _, _, _, q = batched_iteration(self.st, self.p, u, everyone, True, record=True, learn=False, mesh=self.mesh,
+                                       trial=trial)
         return self.host(q)
+
+    def trials(self, k):
+        """Each run's trial index k (a number or (B,)) on the devices, for a batch with
+        random draws (None without any: the program takes none)."""
+        if not self.st.draws:
+            return None
+        return self.layout.put(np.broadcast_to(np.asarray(k, np.int32), (self.B,)).copy(), fill=0)
 
 
 def report(progress, state: LoopState, k: int) -> None:

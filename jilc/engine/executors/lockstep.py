@@ -48,7 +48,7 @@ class Lockstep:
         while k < ctx.K and s.active.any():
             ran = s.active
             u, stats, goal, q_k = batched_iteration(st, on.p, u, on.mask(ran), k == ctx.K - 1, record=saves or keep,
-                                                    q_base=q_dev, mesh=on.mesh)
+                                                    q_base=q_dev, mesh=on.mesh, trial=on.trials(k))
             if keep:
                 q_dev, recorded = q_k, recorded | ran
             stats = jax.tree_util.tree_map(on.layout.take, stats)
@@ -64,4 +64,4 @@ class Lockstep:
         if keep and np.all(recorded | (s.iterations < 0)):
             return Outcome(s, u_final, on.host(q_dev))
         del q_dev
-        return Outcome(s, u_final, on.measure(u))  # u is donated to it; its host copy is u_final
+        return Outcome(s, u_final, on.measure(u, s.iterations))  # u is donated to it; its host copy is u_final

@@ -55,4 +55,4 @@ class Pipelined:
         u_final = on.host(u)
         if np.all(recorded | (s.iterations < 0)):
             return Outcome(s, u_final, q_last)
-        return Outcome(s, u_final, on.measure(u))  # u is donated to it; its host copy is u_final
+        return Outcome(s, u_final, on.measure(u, s.iterations))  # u is donated to it; its host copy is u_final

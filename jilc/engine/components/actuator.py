@@ -1,0 +1,66 @@
+"""The actuator: what of the total command u_k(t_j) + u_fb reaches the joints.
+
+The ideal actuator of the paper passes the command on unchanged. The saturating one
+clips each joint's total command (feed-forward plus the feedback (3.1)) to its limit,
+
+    tau_i = min(max(u_k,i(t) + u_fb,i(t), -tau_max,i), tau_max,i),
+
+at every RK4 stage, before the disturbance torque (an external torque, not the
+motor's) is added. The limits are per-run leaves (n x (B,), inf: that joint is not
+limited), so a sweep over limits is one compiled call. A trial counts the measured
+samples at which some joint's command is beyond its limit (the time saturated).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+
+import jax.numpy as jnp
+
+__all__ = ["ActuatorParams", "Ideal", "Saturating", "command", "as_params"]
+
+
+class ActuatorParams(NamedTuple):
+    """Per-run torque limits: n entries (B,) [N m], inf where a joint is unlimited."""
+
+    tau_max: tuple
+
+
+@dataclasses.dataclass(frozen=True)
+class Ideal:
+    """The paper's actuator: the command reaches the joints unchanged."""
+
+    name: str = "none"
+    limits: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class Saturating:
+    """Per-joint saturation of the total command at the run's tau_max."""
+
+    name: str = "saturation"
+    limits: bool = True
+
+
+def command(kind, p: ActuatorParams | None, u_j, fb) -> tuple:
+    """(tau, saturated): the joint torques of the command u_j + fb (n x (B,)), and (B,)
+    whether some joint's command is beyond its limit (None for the ideal actuator)."""
+    n = len(u_j)
+    total = [u_j[i] + fb[i] for i in range(n)]
+    if not kind.limits:
+        return total, None
+    tau = [jnp.clip(total[i], -p.tau_max[i], p.tau_max[i]) for i in range(n)]
+    beyond = jnp.abs(total[0]) > p.tau_max[0]
+    for i in range(1, n):
+        beyond = beyond | (jnp.abs(total[i]) > p.tau_max[i])
+    return tau, beyond
+
+
+def as_params(tau_max, dtype) -> ActuatorParams:
+    """(B, n) limits as :class:`ActuatorParams`."""
+    return ActuatorParams(tau_max=tuple(jnp.asarray(tau_max[:, i], dtype) for i in range(tau_max.shape[1])))
+
+
+
