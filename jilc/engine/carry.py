@@ -64,7 +64,7 @@ class TrialStats(NamedTuple):
     diverged: jax.Array  # (B,) bool
     cylinder: Excursion  # worst excursion outside the eps-hypercylinder
     box: Excursion  # worst excursion outside the CO box
-    saturated: jax.Array | None = None  # (B,) int32 measured samples saturated (None: no limits)
+    saturated: jax.Array | None = None  # (B,) int32 measured samples saturated (0 without limits)
 
 
 class Packing(NamedTuple):

@@ -67,7 +67,8 @@ def trial_stats(c: Carry) -> TrialStats:
     """What a trial reports, from its final carry."""
     return TrialStats(j_star=c.j_star, stop_joint=c.stop_joint, max_abs_error=jnp.stack(c.max_abs),
                       error_norm_max=c.norm_max, diverged=c.status == Status.DIVERGED,
-                      cylinder=c.cylinder, box=c.box, saturated=c.saturated)
+                      cylinder=c.cylinder, box=c.box,
+                      saturated=jnp.zeros_like(c.j_star) if c.saturated is None else c.saturated)
 
 
 def reached_goal(st, p, stats: TrialStats, active):

@@ -1,0 +1,192 @@
+"""The real arm (docs/robust.md): torque saturation by hand-checkable cases, the
+encoder's derivative filters against SciPy, the noise statistics, reproducible draws
+(alone, in a batch, in sub-batches, resumed), the initial-state error, and the
+one-line errors of bad options."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.signal
+
+import jilc
+from jilc.engine.batch import prepare
+from jilc.engine.components import actuator, derivatives, q_filter, randomness
+from jilc.engine.components.sensor import Encoder, SensorParams, read
+from jilc.engine.memory import device_bytes, host_bytes
+
+SHORT = dict(dt=4e-2, T=2.0, max_iterations=3, mu=0.02)
+ROUNDING = 1e-12  # a run alone against the same run in a batch (tests/test_ilc.py's BATCH_RTOL)
+PREP = {k: v for k, v in SHORT.items() if k != "max_iterations"}  # prepare takes no loop option
+
+
+@pytest.fixture(scope="module")
+def model():
+    return jilc.calibrated_model()
+
+
+def _gains(names):
+    return jilc.stack_gains([jilc.paper_gains(g) for g in names])
+
+
+def test_saturation_clips_the_total_command_per_joint_and_flags_it():
+    tau_max = (jnp.array([1.0, 1.0]), jnp.array([2.0, jnp.inf]), jnp.array([0.5, 0.5]))
+    u = [jnp.array([0.4, -3.0]), jnp.array([-1.0, 50.0]), jnp.array([0.1, 0.2])]
+    fb = [jnp.array([0.5, 1.0]), jnp.array([-1.5, 0.0]), jnp.array([0.3, 0.0])]
+    tau, beyond = actuator.command(actuator.Saturating(), actuator.ActuatorParams(tau_max), u, fb)
+    # run 0: 0.9 (inside), -2.5 -> -2, 0.4 (inside); run 1: -2 -> -1, 50 (unlimited), 0.2
+    np.testing.assert_array_equal(np.stack(tau), [[0.9, -1.0], [-2.0, 50.0], [0.4, 0.2]])
+    np.testing.assert_array_equal(beyond, [True, True])
+    tau, beyond = actuator.command(actuator.Ideal(), None, u, fb)
+    assert beyond is None and np.array_equal(np.stack(tau), np.stack(u) + np.stack(fb))
+
+
+@pytest.fixture(scope="module")
+def zero_limit(model):
+    """set1 and set3 with every joint's torque limited to 0, set1 unlimited (inf), all
+    with the same seed's initial-state errors; and set1 without a limit."""
+    robot, estimate, kw = model
+    opts = {**kw, **SHORT, "initial_error_sigma": 1e-3, "seed": 7}
+    limited = jilc.run_ilc(robot, estimate, _gains(["set1", "set3", "set1"]), "ilc",
+                           torque_limit=[[0.0] * 3, [0.0] * 3, [np.inf] * 3], **opts)
+    free = jilc.run_ilc(robot, estimate, _gains(["set1"]), "ilc", **opts)
+    return limited, free
+
+
+def test_a_zero_torque_limit_leaves_the_arm_to_gravity_whatever_the_gains(zero_limit):
+    limited, free = zero_limit
+    N = len(limited.t) - 1
+    # no torque reaches the joints: both gain sets' arms fall the same way
+    np.testing.assert_array_equal(limited.q[0], limited.q[1])
+    assert np.abs(limited.q[0] - free.q[0]).max() > 0.1
+    # the command is nonzero at every sample after the first (e != 0): saturated throughout
+    dt = limited.dt
+    assert np.all(limited.saturated_time[:2] >= N * dt - 1e-12)
+    assert np.all(limited.saturated_time[:2] <= (N + 1) * dt + 1e-12)
+
+
+def test_an_infinite_limit_is_no_limit(zero_limit):
+    limited, free = zero_limit
+    assert np.all(limited.saturated_time[2] == 0.0) and np.all(free.saturated_time == 0.0)
+    np.testing.assert_allclose(limited.u[2], free.u[0], rtol=ROUNDING, atol=ROUNDING * np.abs(free.u).max())
+    np.testing.assert_allclose(limited.max_abs_error[2], free.max_abs_error[0], rtol=1e-10)
+
+
+def test_each_trial_starts_at_q_d0_plus_its_drawn_initial_error(zero_limit, model):
+    limited, free = zero_limit
+    q_d0 = np.asarray(jilc.desired(0.0)[0])
+    k = int(free.iterations[0])  # result.q is the last trial's
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(7), k), randomness.STREAMS["initial"])
+    delta = 1e-3 * np.asarray(jax.random.normal(key, (3,), jnp.float64))
+    np.testing.assert_allclose(free.q[0, 0], q_d0 + delta, rtol=0, atol=1e-15)
+
+
+def test_the_savgol_and_central_derivatives_are_scipys():
+    rng = np.random.default_rng(0)
+    dt = 1e-2
+    y = np.sin(np.arange(300) * dt * 3.0)[:, None, None] + 1e-4 * rng.normal(size=(300, 2, 3))
+    for window, order in ((3, 2), (21, 3)):
+        for d in (1, 2):
+            ours = np.asarray(derivatives.savgol(jnp.asarray(y), window, order, d, dt))
+            ref = scipy.signal.savgol_filter(y, window, order, deriv=d, delta=dt, axis=0, mode="interp")
+            np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    central = np.asarray(derivatives.savgol(jnp.asarray(y), 3, 2, 1, dt))
+    np.testing.assert_allclose(central, np.gradient(y, dt, axis=0, edge_order=2), rtol=1e-10, atol=1e-10)
+
+
+def test_the_lowpass_derivative_is_filtfilt_then_central_differences():
+    rng = np.random.default_rng(1)
+    dt, cutoff = 1e-2, np.array([5.0, 8.0, 12.0])
+    y = np.cumsum(rng.normal(size=(200, 2, 3)), axis=0) * 1e-3
+    qp = q_filter.params(2, cutoff, dt)
+    yd, ydd = derivatives.rates(Encoder(derivative="lowpass"), SensorParams((), (), qp), jnp.asarray(y), dt)
+    for b in range(3):
+        bb, aa = scipy.signal.butter(2, cutoff[b], fs=1 / dt)
+        smooth = scipy.signal.filtfilt(bb, aa, y[:, :, b], axis=0)
+        np.testing.assert_allclose(np.asarray(yd)[:, :, b], np.gradient(smooth, dt, axis=0, edge_order=2),
+                                   rtol=1e-7, atol=1e-9)
+        ref = scipy.signal.savgol_filter(smooth, 3, 2, deriv=2, delta=dt, axis=0, mode="interp")
+        np.testing.assert_allclose(np.asarray(ydd)[:, :, b], ref, rtol=1e-7, atol=1e-7 * np.abs(ref).max())
+
+
+def test_quantisation_rounds_to_the_encoders_resolution():
+    p = SensorParams(sigma=(), quantum=(jnp.array([0.01, 0.0]),))
+    y = read(Encoder(quantised=True), p, [jnp.array([0.0149, 0.0149])], [jnp.array([0.0002, 0.0])])
+    np.testing.assert_allclose(np.asarray(y[0]), [0.02, 0.0149], rtol=0, atol=1e-15)  # 0.0151 -> 0.02; run 1 unquantised
+
+
+def test_the_sensor_noise_has_its_sigma_and_is_independent_across_runs_and_trials(model):
+    robot, estimate, kw = model
+    sigma = np.array([1e-4, 1e-3, 1e-3, 0.0])
+    batch = prepare(robot, estimate, _gains(["set1"] * 4), "bea", **{**kw, "dt": 2e-3, "T": 2.0},
+                    sensor="encoder", sensor_sigma=sigma[:, None] * np.ones(3), seed=np.array([1, 2, 3, 4]))
+    with jax.enable_x64(True):
+        draw = jax.jit(lambda k: randomness.draw(batch.st, batch.p, k).noise)
+        trials = [np.stack([np.asarray(x)[: batch.st.N + 1] for x in draw(jnp.full((4,), k, jnp.int32))])
+                  for k in (0, 1)]  # (n, N + 1, B) each
+    M = 3 * (batch.st.N + 1)
+    for b in range(3):
+        z = trials[0][:, :, b].ravel() / sigma[b]
+        assert abs(z.mean()) < 4 / np.sqrt(M) and abs(z.var() - 1) < 4 * np.sqrt(2 / M)
+    assert np.all(trials[0][:, :, 3] == 0.0)
+    corr = lambda a, b: np.corrcoef(a.ravel(), b.ravel())[0, 1]  # noqa: E731
+    assert abs(corr(trials[0][:, :, 1], trials[0][:, :, 2])) < 4 / np.sqrt(M)  # across runs
+    assert abs(corr(trials[0][:, :, 1], trials[1][:, :, 1])) < 4 / np.sqrt(M)  # across trials
+    assert abs(corr(trials[0][:, :-1, 1], trials[0][:, 1:, 1])) < 4 / np.sqrt(M)  # across samples
+
+
+NOISY = dict(sensor="encoder", sensor_sigma=1e-4, sensor_quantum=1e-5, eta_amplitude_sigma=0.2,
+             noise_torque_sigma=0.5, noise_torque_cutoff=5.0, initial_error_sigma=1e-3)
+
+
+def _noisy(model, idx, **extra):
+    robot, estimate, kw = model
+    algos, seeds = ["bea", "co", "ilc"], np.array([3, 4, 5])
+    return jilc.run_ilc(robot, estimate, _gains(["set1"] * len(idx)), [algos[i] for i in idx],
+                        seed=seeds[idx], **{**kw, **SHORT, **NOISY, **extra})
+
+
+def _same(a, i, b, j, rtol=ROUNDING):
+    assert a.iterations[i] == b.iterations[j] and a.converged[i] == b.converged[j]
+    np.testing.assert_array_equal(a.cut[i], b.cut[j])
+    np.testing.assert_allclose(a.max_abs_error[i], b.max_abs_error[j], rtol=rtol)
+    np.testing.assert_allclose(a.u[i], b.u[j], rtol=rtol, atol=rtol * np.abs(b.u[j]).max())
+    np.testing.assert_allclose(a.q[i], b.q[j], rtol=rtol, atol=1e-12)
+
+
+def test_a_runs_draws_are_the_same_alone_in_a_batch_in_sub_batches_and_resumed(model):
+    states = []
+    keep = lambda s: states.append({k: np.array(v) for k, v in s.items()})  # noqa: E731
+    batch = _noisy(model, [0, 1, 2], checkpoint=keep)
+    alone = _noisy(model, [1], checkpoint=lambda s: None)
+    _same(batch, 1, alone, 0)
+    N, K = int(round(SHORT["T"] / SHORT["dt"])), SHORT["max_iterations"]
+    budget = host_bytes(3, N, 3, K, checkpoint=True) + device_bytes(1, N, 3)  # one run per sub-batch
+    split = _noisy(model, [0, 1, 2], memory_budget=budget, checkpoint=lambda s: None)
+    for b in range(3):
+        _same(batch, b, split, b)
+    resumed = _noisy(model, [0, 1, 2], resume_from=states[1], checkpoint=lambda s: None)
+    for b in range(3):
+        _same(batch, b, resumed, b, rtol=0.0)
+    # the encoder's readings are multiples of its resolution
+    assert np.allclose(batch.q / 1e-5, np.round(batch.q / 1e-5), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("sensor_sigma", -1e-4, "sensor_sigma: must be finite and >= 0, got -0.0001"),
+    ("torque_limit", [-1.0, 1.0, 1.0], "torque_limit: must be >= 0 (inf: no limit), got -1.0"),
+    ("seed", 1.5, "seed: must be an integer or 1 integers, got 1.5"),
+    ("seed", "one", "seed: must be an integer or 1 integers, got 'one'"),
+    ("savgol_window", 4, "savgol_window: must be odd"),
+    ("derivative", "spline", "derivative: unknown name 'spline'"),
+    ("noise_torque_sigma", 0.5, "noise_torque_cutoff: the noise torque needs a band [Hz], got None"),
+    ("eta_amplitude_sigma", -0.1, "eta_amplitude_sigma: must be finite and >= 0"),
+])
+def test_bad_real_arm_options_are_one_line_errors_naming_the_option(model, option, value, message):
+    robot, estimate, kw = model
+    extra = {"sensor": "encoder"} if option in ("sensor_sigma", "savgol_window", "derivative") else {}
+    with pytest.raises(ValueError) as err:
+        prepare(robot, estimate, _gains(["set1"]), "bea", **{**kw, **PREP, **extra, option: value})
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
