@@ -190,3 +190,35 @@ def test_bad_real_arm_options_are_one_line_errors_naming_the_option(model, optio
     with pytest.raises(ValueError) as err:
         prepare(robot, estimate, _gains(["set1"]), "bea", **{**kw, **PREP, **extra, option: value})
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_digital_control_with_hold_delay_and_saturation_matches_the_numpy_reference():
+    """Two trials of a digital controller (period 3 samples, input delay 2 control
+    samples) with a binding torque limit, against jilc/bench/numpy_ref.py's trial."""
+    from jilc.bench import numpy_ref as nr
+
+    robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
+    set1 = jilc.paper_gains("set1")
+    opts = dict(dt=4e-2, T=2.0, algorithm="ilc", max_iterations=2, mu=1e-12, torque_limit=[1.0, 4.0, 1.0])
+    limit = opts.pop("torque_limit")
+    res = jilc.run_ilc(robot, estimate, set1, opts.pop("algorithm"), torque_limit=limit, control_period=0.12,
+                       input_delay=2, **opts)
+    ref = nr.run(robot, estimate, *set1, algorithm="ilc", torque_limit=limit, control_period=3, input_delay=2, **opts)
+    np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=1e-9)
+    np.testing.assert_allclose(res.u[0], ref["u_last"], rtol=0, atol=1e-9 * np.abs(ref["u_last"]).max())
+    assert np.all(res.saturated_time[0] > 0)  # the limit binds
+    # the hold and the delay make a difference the comparison sees
+    cont = nr.run(robot, estimate, *set1, algorithm="ilc", torque_limit=limit, **opts)
+    assert np.abs(cont["max_abs_error"] - ref["max_abs_error"]).max() > 1e-3
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("control_period", 0.05, "control_period: must be a positive multiple of the step dt_eff = 0.04 s, got 0.05"),
+    ("input_delay", 30, "input_delay: 30 control samples of 0.08 s are longer than the trial T = 2 s"),
+])
+def test_bad_timing_is_a_one_line_error(model, option, value, message):
+    robot, estimate, kw = model
+    extra = {"control_period": 0.08, option: value}
+    with pytest.raises(ValueError) as err:
+        prepare(robot, estimate, _gains(["set1"]), "bea", **{**kw, **PREP, **extra})
+    assert str(err.value) == message

@@ -25,6 +25,9 @@ ARGUMENT_KEYS = {
     "target_rho": "estimate.target_rho",
     "law": "law.kinds", "gamma_p": "law.gamma_p", "gamma_d": "law.gamma_d", "q_cutoff": "law.q_cutoff",
     "q_order": "law.q_order",
+    **{k: f"arm.{k}" for k in ("torque_limit", "sensor", "sensor_sigma", "sensor_quantum", "derivative",
+                               "savgol_window", "savgol_order", "derivative_cutoff", "seed", "eta_amplitude_sigma",
+                               "noise_torque_sigma", "noise_torque_cutoff", "initial_error_sigma")},
     "save_trajectories": "output.trajectory_every",
     "estimate.masses": "estimate.mass_scale",  # the estimate's masses are the robot's x mass_scale
 }

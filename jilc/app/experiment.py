@@ -331,7 +331,7 @@ def _run_kwargs(cfg: dict, n: int = 3, limits=None) -> dict:
                 disturbance_placement=cfg["disturbance"]["placement"],
                 co_margin=None if bounds is not None else ilc["co_margin"],  # a given box wins
                 divergence_guard=ilc["divergence_guard"], dtype=sim["dtype"],
-                reference=reference, disturbance=eta, **_law_kwargs(cfg["law"], n))
+                reference=reference, disturbance=eta, **_law_kwargs(cfg["law"], n), **_arm_kwargs(cfg))
 
 
 def _law_kwargs(law: dict, n: int) -> dict:
@@ -343,6 +343,88 @@ def _law_kwargs(law: dict, n: int) -> dict:
         a = _array(f"law.{key}", value)
         return a * np.eye(n) if a.ndim == 0 else np.diag(a) if a.ndim == 1 else a
     return dict(gamma_p=gamma("gamma_p"), gamma_d=gamma("gamma_d"), q_cutoff=law["q_cutoff"], q_order=law["q_order"])
+
+
+ARM_KEYS = ("torque_limit", "sensor", "sensor_sigma", "sensor_quantum", "derivative", "savgol_window",
+            "savgol_order", "derivative_cutoff", "seed", "eta_amplitude_sigma", "noise_torque_sigma",
+            "noise_torque_cutoff", "initial_error_sigma")
+
+
+def _torque_limit(value, cfg: dict):
+    """arm.torque_limit: `urdf` is the chain's effort limits (robot=urdf)."""
+    if value != "urdf":
+        return value
+    effort = _urdf_chain(cfg).effort if cfg["robot"]["kind"] == "urdf" else None
+    if effort is None:
+        raise ConfigError("arm.torque_limit: `urdf` needs robot=urdf with a positive <limit effort> on every joint")
+    return effort
+
+
+def _arm_kwargs(cfg: dict) -> dict:
+    """run_ilc's real-arm options from ``arm`` (values unchecked; the cross is applied later)."""
+    arm = cfg["arm"]
+    out = {k: arm[k] for k in ARM_KEYS}
+    out["torque_limit"] = _torque_limit(arm["torque_limit"], cfg)
+    return out
+
+
+def _conditions(cfg: dict) -> list:
+    """arm.cross as a list of (label, {run_ilc option: value}) conditions (one without a cross)."""
+    import itertools
+
+    cross = cfg["arm"]["cross"] or {}
+    axes = []
+    for name, values in cross.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"arm.cross.{name}: expected a non-empty list of values, got {values!r}")
+        entries = []
+        for i, v in enumerate(values):
+            if isinstance(v, dict):
+                v = dict(v)
+                label = str(v.pop("label", i))
+                bad = [k for k in v if k not in ARM_KEYS]
+                if bad:
+                    raise ConfigError(f"arm.cross.{name}[{i}].{bad[0]}: unknown key; expected one of {list(ARM_KEYS)}")
+                entries.append((f"{name}={label}", {k: _torque_limit(x, cfg) if k == "torque_limit" else x
+                                                    for k, x in v.items()}))
+            elif name in ARM_KEYS:
+                entries.append((f"{name}={v}", {name: _torque_limit(v, cfg) if name == "torque_limit" else v}))
+            else:
+                raise ConfigError(f"arm.cross.{name}[{i}]: a value of an axis not named after an arm key "
+                                  f"must be a dict of arm keys, got {v!r}")
+        axes.append(entries)
+    out = []
+    for combo in itertools.product(*axes):
+        label = " ".join(lab for lab, _ in combo)
+        opts = {}
+        for _, o in combo:
+            opts.update(o)
+        out.append((label, opts))
+    return out or [("", {})]
+
+
+def _per_run_arm(kwargs: dict, conditions: list, per_condition: int, n: int) -> None:
+    """The crossed options as per-run arrays in ``kwargs`` (runs condition-major)."""
+    keys = {k for _, o in conditions for k in o}
+    for k in keys:
+        if k in ("sensor", "derivative", "savgol_window", "savgol_order"):
+            values = {str(o.get(k, kwargs[k])) for _, o in conditions}
+            if len(values) > 1:
+                raise ConfigError(f"arm.cross: {k} fixes the compiled program and must be one value, got {sorted(values)}")
+            kwargs[k] = next(o[k] for _, o in conditions if k in o)
+            continue
+        vals = [o.get(k, kwargs[k]) for _, o in conditions]
+        if k == "torque_limit":
+            vals = [np.full(n, np.inf) if v is None else np.broadcast_to(np.asarray(v, np.float64), (n,)) for v in vals]
+        elif k in ("sensor_sigma", "sensor_quantum", "noise_torque_sigma", "initial_error_sigma"):
+            vals = [np.broadcast_to(np.asarray(v, np.float64), (n,)) for v in vals]
+        kwargs[k] = np.repeat(np.asarray(vals), per_condition, axis=0)
+        if k in ("derivative_cutoff", "noise_torque_cutoff") and any(v is None for v in vals):
+            if all(v is None for v in vals):
+                kwargs[k] = None
+            else:  # a cutoff for the runs without that part is never used
+                given = next(v for v in vals if v is not None)
+                kwargs[k] = np.repeat(np.asarray([given if v is None else v for v in vals], np.float64), per_condition)
 
 
 def _laws(cfg: dict) -> list:
@@ -397,13 +479,18 @@ def build_experiment(cfg: dict) -> Experiment:
     named = _named_sets(cfg, n)
     sources = _scale_sources(fb, lr, n) + list(named.values())
     laws = _laws(cfg)  # law x gain set x algorithm; a run of another law than (3.2) is labelled "set/law"
+    conditions = _conditions(cfg)  # arm.cross (docs/robust.md), outermost
     runs = [(law, name) for law in laws for name in named for _ in algorithms]
     labels = [name if law == "model_based" else f"{name}/{law}" for law, name in runs]
+    if len(conditions) > 1:
+        _per_run_arm(kwargs, conditions, len(runs), n)
+        labels = [f"{lab} {cond}" for cond, _ in conditions for lab in labels]
+        runs = runs * len(conditions)
     kwargs["law"] = laws[0] if len(laws) == 1 else [law for law, _ in runs]  # one name: any batch size
     scaled = {name: _scaled(g, fb, lr) for name, (_, g) in named.items()}
     # With no algorithm there is nothing to stack: one set goes to the check, which names them.
     gains = stack_gains([scaled[name] for _, name in runs], n) if runs else next(iter(scaled.values()))
-    algos = tuple(algorithms) * (len(named) * len(laws))
+    algos = tuple(algorithms) * (len(named) * len(laws) * len(conditions))
     _engine_check(robot, estimate, gains, algos, kwargs, sources)
     return Experiment(robot, estimate, gains, algos, tuple(labels), kwargs, None)
 

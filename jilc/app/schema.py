@@ -194,6 +194,32 @@ class LawConf:
 
 
 @dataclass
+class ArmConf:
+    """The real arm (docs/robust.md): actuator limits, the sensor, trial-varying disturbances,
+    the seed. Every default is the paper's ideal arm (nothing of it compiled)."""
+
+    # [N m] |u + u_fb| per joint: a number, n numbers, null (none) or `urdf` (robot=urdf: the
+    # URDF's <limit effort>)
+    torque_limit: Any = _RUN["torque_limit"]
+    sensor: str = _RUN["sensor"]  # exact (the state) or encoder (positions + noise, quantised)
+    sensor_sigma: Any = _RUN["sensor_sigma"]  # [rad] the encoder's noise std, a number or n
+    sensor_quantum: Any = _RUN["sensor_quantum"]  # [rad] the encoder's resolution (0: none)
+    derivative: str = _RUN["derivative"]  # the update's q', q'' from encoder samples: central, savgol, lowpass
+    savgol_window: int = _RUN["savgol_window"]  # [samples], odd
+    savgol_order: int = _RUN["savgol_order"]  # >= 2
+    derivative_cutoff: Optional[float] = _RUN["derivative_cutoff"]  # [Hz] the lowpass derivative's
+    seed: Any = _RUN["seed"]  # an integer: every run's draws (the same for every run of the batch)
+    eta_amplitude_sigma: Any = _RUN["eta_amplitude_sigma"]  # relative std of eta's amplitude per trial
+    noise_torque_sigma: Any = _RUN["noise_torque_sigma"]  # [N m] white-noise std before the band's low-pass
+    noise_torque_cutoff: Optional[float] = _RUN["noise_torque_cutoff"]  # [Hz] the noise torque's band
+    initial_error_sigma: Any = _RUN["initial_error_sigma"]  # [rad] std of q_k(0) - q_d(0), a number or n
+    # Axes crossed with the runs (gain sets x algorithms x laws): name -> list of values; a
+    # value is a dict of the keys above (with an optional `label`) or, for an axis named
+    # after one of them, its value. Each run's label gains `name=label` per axis.
+    cross: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
 class OutputConf:
     figures: bool = True  # write the PNG figures
     progress: bool = True  # progress bar over the iterations
@@ -244,6 +270,7 @@ class Config:
     sim: SimConf = field(default_factory=SimConf)
     ilc: IlcConf = field(default_factory=IlcConf)
     law: LawConf = field(default_factory=LawConf)
+    arm: ArmConf = field(default_factory=ArmConf)
     output: OutputConf = field(default_factory=OutputConf)
     grid: GridConf = field(default_factory=GridConf)
     distributed: DistributedConf = field(default_factory=DistributedConf)

@@ -413,6 +413,9 @@ def trial(
     placement: str = "torque",
     reference=None,
     disturbance=None,
+    torque_limit=None,
+    control_period: int = 0,
+    input_delay: int = 0,
 ) -> TrialResult:
     """One trial of BEA-ILC / CO-ILC / ILC, docs/model.md#4-one-trial taken literally.
 
@@ -458,6 +461,13 @@ def trial(
         must be given): ``reference(t)`` returns (q_d, q_d', q_d''), ``disturbance.derivatives(t)``
         (eta, eta', eta''), each of shape t.shape + (n,) for NumPy times
         (:mod:`jilc.model.references`).
+      torque_limit: (n,) |tau_i| limits on the command u_k(t_j) + u_fb (clipped per
+        joint before the disturbance torque is added); None: none.
+      control_period: 0 (the continuous feedback above), or a digital controller
+        every ``control_period`` samples: at samples j with j % control_period == 0
+        the feedback (3.1) is computed at x_j and held (zero-order hold) until the
+        next control sample, the torque applied from control sample c on being the
+        one computed at control sample c - ``input_delay`` (zero before the first).
 
     Returns:
       :class:`TrialResult`. Sampled states after j* are frozen at the state of
@@ -516,9 +526,15 @@ def trial(
         A = true.mass_matrix(kin, Iw)
         b = true.bias_forces(kin, qd, Iw)
         Ahat = est.mass_matrix(est.kinematics(y) if out or not share else kin)
-        tau = uj + Ahat @ (qdd_d + Kv @ (qd_d - yd) + Kp @ (q_d - y)) + (d[0] if placement == "torque" else zero)
+        fb = Ahat @ (qdd_d + Kv @ (qd_d - yd) + Kp @ (q_d - y)) if held is None else held
+        cmd = uj + fb if torque_limit is None else np.clip(uj + fb, -limit, limit)
+        tau = cmd + (d[0] if placement == "torque" else zero)
         qdd = np.linalg.solve(A, tau - b) + (d[0] if placement == "acceleration" else zero)
         return qdd, Ahat, (y, yd, d[2] if out else zero)
+
+    limit = None if torque_limit is None else np.broadcast_to(np.asarray(torque_limit, np.float64), (n,))
+    held = None  # the digital controller's applied torque (None: continuous feedback)
+    queue = [zero] * (int(input_delay) + 1)  # queue[i]: computed i control samples ago
 
     Q = np.zeros((N + 1, n))
     QD = np.zeros((N + 1, n))
@@ -559,6 +575,12 @@ def trial(
                 break
             # Learning law (3.2) at sample j. The acceleration at x_j under the
             # control applied at t_j is the first RK4 stage of the interval.
+            if control_period and j % control_period == 0:  # the controller's sample: compute, hold, delay
+                held = None
+                kin_j = est.kinematics(y)
+                fb_new = est.mass_matrix(kin_j) @ (qddr[j] + Kv @ (qdr[j] - qd) + Kp @ (qr[j] - y))
+                queue = [fb_new] + queue[:-1]
+                held = queue[-1]
             qdd_j, Ahat, (y, yd, ydd_offset) = acceleration(
                 u[j], q, qd, qr[j], qdr[j], qddr[j], d_samples[:, j]
             )
@@ -646,6 +668,9 @@ def run(
     placement: str = "torque",
     reference=None,
     disturbance=None,
+    torque_limit=None,
+    control_period: int = 0,
+    input_delay: int = 0,
 ) -> dict:
     """A whole learning run: trials k = 0, 1, ... with u_0 = 0 (docs/model.md#4-one-trial).
 
@@ -683,6 +708,7 @@ def run(
             q_max=q_max, q_min=q_min, disturbance_scale=disturbance_scale, mu=mu,
             divergence_guard=divergence_guard, placement=placement,
             reference=reference, disturbance=disturbance,
+            torque_limit=torque_limit, control_period=control_period, input_delay=input_delay,
         )  # fmt: skip
         results.append(res)
         u_last = u

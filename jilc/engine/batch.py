@@ -32,6 +32,7 @@ from .components import actuator as actuator_
 from .components import randomness
 from .components.sensor import DERIVATIVES, Encoder, SensorParams
 from .components.variation import Repeating, VariationParams, Varying
+from .components.timing import Continuous, Digital, TimingParams
 from .components.stop_rules import STOP_RULES, StopParams
 from .gains import GAIN_FIELDS, Gains, gain_matrices
 from .thresholds import CHUNK, SMALL_BATCH, SMALL_CHUNK
@@ -93,6 +94,7 @@ class Params(NamedTuple):
     actuator: actuator_.ActuatorParams | None = None  # torque limits
     sensor: SensorParams | None = None  # the encoder's sigma, quantum, derivative filter
     variation: VariationParams | None = None  # the trial-varying disturbances
+    timing: object = None  # a digital controller's TimingParams (components/timing.py)
     key: jnp.ndarray | None = None  # (2, B) uint32: each run's key (randomness.keys of its seed)
 
 
@@ -120,6 +122,7 @@ class Static:
     q_order: int = 0  # the Q filter's Butterworth order; 0: no run of the batch filters
     actuator: object = actuator_.Ideal()  # the actuator (components/actuator.py)
     variation: Repeating = Repeating()  # the trial-varying disturbances (components/variation.py)
+    timing: object = Continuous()  # the feedback's timing (components/timing.py)
 
     @property
     def draws(self) -> bool:
@@ -250,6 +253,9 @@ def prepare(
     noise_torque_sigma=0.0,
     noise_torque_cutoff=None,
     initial_error_sigma=0.0,
+    control_period=None,
+    input_delay=0,
+    velocity_cutoff=None,
 ) -> Batch:
     """Validate the arguments of :func:`run_ilc` and build the batch (see there)."""
     n, algos = _check_model(robot, estimate, algorithm, dtype)
@@ -272,8 +278,8 @@ def prepare(
         *_law_sizes(law, gamma_p, gamma_d, q_cutoff),
         *(_leading(x, 1) for x in (torque_limit, sensor_sigma, sensor_quantum, noise_torque_sigma,
                                     initial_error_sigma) if x is not None),
-        *(_leading(x, 0) for x in (seed, eta_amplitude_sigma, derivative_cutoff, noise_torque_cutoff)
-          if x is not None),
+        *(_leading(x, 0) for x in (seed, eta_amplitude_sigma, derivative_cutoff, noise_torque_cutoff,
+                                    input_delay, velocity_cutoff) if x is not None),
     )
     mats = [np.broadcast_to(m, (B, n, n)).copy() for m in mats]
     algos = algos * B if len(algos) == 1 else algos
@@ -301,6 +307,7 @@ def prepare(
     real = _real_arm(B, n, N, T / N, dtype, torque_limit, sensor, sensor_sigma, sensor_quantum, derivative,
                      savgol_window, savgol_order, derivative_cutoff, seed, eta_amplitude_sigma, noise_torque_sigma,
                      noise_torque_cutoff, initial_error_sigma)
+    _timing_part(real, B, N, T / N, T, dtype, control_period, input_delay, velocity_cutoff)
     st = Static(
         n=n, N=N, dt_eff=T / N, substeps=substeps, tie=True, dtype=dtype,
         chunk=min(SMALL_CHUNK if B <= SMALL_BATCH else CHUNK, N + 1),
@@ -311,6 +318,7 @@ def prepare(
         estimate=Frozen(estimate_fixed), shared_kinematics=_same_kinematics(robot, estimate, B),
         sensor=real["sensor"], feedback=ComputedTorque(diagonal=diagonal), stop_rules=rules,
         laws=laws, q_order=q_order, actuator=real["actuator"], variation=real["variation"],
+        timing=real["timing"],
     )
     f = lambda x: jnp.asarray(x, dtype)
     p = Params(
@@ -556,3 +564,35 @@ def _real_arm(B, n, N, dt_eff, dtype, torque_limit, sensor, sensor_sigma, sensor
         params["key"] = randomness.keys(seeds)
     out["params"] = params
     return out
+
+
+def _timing_part(real: dict, B: int, N: int, dt_eff: float, T: float, dtype: str, control_period, input_delay,
+                 velocity_cutoff) -> None:
+    """The feedback's timing into ``real``: continuous (``control_period`` None), or a
+    digital controller every ``control_period`` seconds (a multiple of dt_eff) with a
+    per-run input delay of whole control samples."""
+    if control_period is None:
+        delay = np.asarray(input_delay)
+        if np.any(delay != 0):
+            raise ValueError(f"input_delay: needs a digital controller (control_period), got {input_delay!r}")
+        real["timing"] = Continuous()
+        return
+    period = float(control_period)
+    m = int(round(period / dt_eff))
+    if not (np.isfinite(period) and m >= 1 and abs(m * dt_eff - period) <= 1e-9 * max(period, dt_eff)):
+        raise ValueError(f"control_period: must be a positive multiple of the step dt_eff = {dt_eff:g} s, "
+                         f"got {control_period!r}")
+    d = np.asarray(input_delay)
+    if d.dtype == bool or not np.issubdtype(d.dtype, np.integer) or d.shape not in ((), (B,)) or np.any(d < 0):
+        raise ValueError(f"input_delay: must be an integer >= 0 (control samples) or {B} of them, got {input_delay!r}")
+    d = np.broadcast_to(d, (B,)).astype(np.int32)
+    if d.max() * period > T:
+        raise ValueError(f"input_delay: {int(d.max())} control samples of {period:g} s are longer than the trial "
+                         f"T = {T:g} s")
+    encoder = real["sensor"].noisy
+    cut = np.zeros(B) if velocity_cutoff is None else _per_run(velocity_cutoff, B, "velocity_cutoff")
+    if not (np.isfinite(cut) & (cut >= 0)).all():
+        raise ValueError(f"velocity_cutoff: must be finite and >= 0 [Hz] (0: the plain difference), got {velocity_cutoff!r}")
+    alpha = np.where(cut > 0, np.exp(-2.0 * np.pi * cut * m * dt_eff), 0.0)
+    real["timing"] = Digital(period=m, max_delay=int(d.max()), estimate_velocity=encoder)
+    real["params"]["timing"] = TimingParams(delay=jnp.asarray(d), alpha=jnp.asarray(alpha, dtype))

@@ -48,6 +48,7 @@ class Carry(NamedTuple):
     cylinder: Excursion  # outside the BEA hypercylinder ||e|| >= eps
     box: Excursion  # outside the CO box
     saturated: jax.Array | None = None  # (B,) int32 measured samples with a command beyond its limit
+    hold: object = None  # a digital controller's state (components/timing.py Hold), else None
 
     @property
     def alive(self) -> jax.Array:

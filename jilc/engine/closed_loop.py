@@ -70,6 +70,7 @@ class Stage(NamedTuple):
     ahead: list | None  # n x (B,) q' + a q'' (the next RK4 stage's velocity, when asked for)
     fb: list  # n x (B,) the feedback torque (3.1) (what a recording reads; otherwise unused)
     saturated: object = None  # (B,) bool: some joint's command beyond its limit (a saturating actuator)
+    held: object = None  # a digital controller's torque slots after this stage's control sample
 
 
 def _inertias(st, m: Models, q, qd, y, trig, trig_hat) -> tuple:
@@ -85,7 +86,8 @@ def _inertias(st, m: Models, q, qd, y, trig, trig_hat) -> tuple:
     return A, dyn.mass_matrix_entries(m.estimate, chain_hat), bias, fric
 
 
-def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None, ahead=None, w=None) -> Stage:
+def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None, ahead=None, w=None,
+          hold=None, fb_fixed=None, yd_fb=None) -> Stage:
     """The closed loop at one stage: true q'' under u_k(t_j) + feedback (3.1) + disturbance
     (3.7); also Ahat(y).
 
@@ -103,6 +105,11 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
         velocity; n <= 3, else None).
       w: the sample's draws (:class:`jilc.engine.components.randomness.SampleDraw`),
         held over the sample interval: the sensor's noise, the noise torque; None: none.
+      hold: a digital controller's ``fb_new -> (applied, slots)`` at a sample (the
+        torque computed there enters its slots; the applied one drives the plant).
+      fb_fixed: the held feedback torque of a digital controller (then (3.1) is not
+        evaluated at this stage).
+      yd_fb: the velocity the feedback reads instead of y' (a digital controller's estimate).
 
     Returns:
       :class:`Stage`. With ``st.tie`` the stage is one multi-output fusion: kinematics,
@@ -123,7 +130,11 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
     A, Ahat, bias, fric = _inertias(st, m, q, qd, y, trig, trig_hat)
     e = [q_d[i] - y[i] for i in range(n)]
     ed = [qd_d[i] - yd[i] for i in range(n)]
-    fb = st.feedback.torque(p.feedback, Ahat, e, ed, qdd_d)  # (3.1)
+    ed_fb = ed if yd_fb is None else [qd_d[i] - yd_fb[i] for i in range(n)]
+    fb = st.feedback.torque(p.feedback, Ahat, e, ed_fb, qdd_d) if fb_fixed is None else list(fb_fixed)  # (3.1)
+    held = None
+    if hold is not None:  # a digital controller's sample: computed, held, delayed
+        fb, held = hold(fb)
     torque = plant_.placed(st.plant, d, TORQUE, eta)
     if w is not None and w.torque is not None:  # the trial's noise torque, after the actuator
         torque = w.torque if torque is None else [torque[i] + w.torque[i] for i in range(n)]
@@ -147,16 +158,18 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
         # q' + a q'' divides again: a division with two users would leave the fusion
         v_ahead = None if ahead is None else [
             qd[i] + x for i, x in enumerate(accelerate([(ahead * x) / det for x in num], eta, ahead))]
-        qdd, v_ahead, Ahat_low, eta, extra, saturated = la.tie((qdd, v_ahead, Ahat_low, eta, extra, saturated))
+        qdd, v_ahead, Ahat_low, eta, extra, saturated, held = la.tie(
+            (qdd, v_ahead, Ahat_low, eta, extra, saturated, held))
     else:  # Cholesky: n square roots and divisions, each materialised by a tie
-        A_low, rhs, Ahat_low, eta, extra, saturated = la.tie((la.lower(A), rhs, Ahat_low, eta, extra, saturated))
+        A_low, rhs, Ahat_low, eta, extra, saturated, held = la.tie(
+            (la.lower(A), rhs, Ahat_low, eta, extra, saturated, held))
         qdd, v_ahead = la.tie(accelerate(la.spd_solve(la.symmetric(A_low), rhs), eta)), None
     Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
     ydd = qdd if ydd_offset is None else [qdd[i] + ydd_offset[i] for i in range(n)]
-    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead, fb, saturated)
+    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead, fb, saturated, held)
 
 
-def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None):
+def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None, fb=None):
     """One RK4 step of h = dt / substeps of the closed loop with u_k(t_j) held.
 
     ``sig`` are the signals at the step's start, middle and end; ``qdd`` the first
@@ -168,7 +181,8 @@ def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None):
     which = (0, 1, 1, 2)  # the signal of each stage time (RK4 nodes 0, 1/2, 1/2, 1)
 
     def field(i, y, eta):
-        out = stage(st, p, m, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None, w=w)
+        out = stage(st, p, m, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None, w=w,
+                    fb_fixed=fb)
         return (y[1], out.qdd), out.eta
 
     h = st.dt_eff / st.substeps
@@ -178,7 +192,7 @@ def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None):
     return list(q), list(qd)
 
 
-def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None):
+def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None, fb=None):
     """``substeps`` RK4 steps from t_j = ``t`` (ZOH of u_k(t_j)) to t_{j+1}; ``qdd`` = q''_j
     and ``qd2`` = q'_j + h/2 q''_j (h = dt / substeps) when the caller has them.
 
@@ -189,14 +203,14 @@ def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None):
     if st.substeps <= UNROLL_SUBSTEPS:
         for s in range(st.substeps):
             q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, *((qdd, qd2) if s == 0 else (None, None)),
-                                w=w)
+                                w=w, fb=fb)
         return q, qd
-    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd, qd2, w=w)
+    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd, qd2, w=w, fb=fb)
     h = st.dt_eff / st.substeps
 
     def substep(s, state):
         sig_s = stage_signals(st, t + s.astype(st.dtype) * h, 1)
-        q_s, qd_s = rk4_substep(st, p, m, u_j, sig_s, state[0], state[1], w=w)
+        q_s, qd_s = rk4_substep(st, p, m, u_j, sig_s, state[0], state[1], w=w, fb=fb)
         return tuple(q_s), tuple(qd_s)
 
     q, qd = jax.lax.fori_loop(1, st.substeps, substep, (tuple(q), tuple(qd)))

@@ -37,6 +37,7 @@ from .chunks import scan_chunks
 from .closed_loop import Models, advance, models, stage
 from .components import laws
 from .components.registry import select
+from .components import timing
 from .components.randomness import sample_rows
 from .components.sensor import measure, read
 from .signals import signals, stage_signals
@@ -67,6 +68,8 @@ def initial_carry(st, active, initial=None) -> Carry:
         j_star=jnp.full((B,), st.N + 1, jnp.int32), stop_joint=jnp.full((B,), -1, jnp.int32),
         cylinder=no_excursion(st.dtype, B), box=no_excursion(st.dtype, B),
         saturated=jnp.zeros((B,), jnp.int32) if st.actuator.limits else None,
+        hold=timing.initial(st.timing, q0, [jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)])
+        if st.timing.digital else None,
     )
 
 
@@ -117,9 +120,16 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
         # ||e|| of the sampled output is materialised with the first stage (a square
         # root with several users would be a kernel of its own).
         norm_e = jnp.sqrt(sum((sig[0][0][i] - y[i]) ** 2 for i in range(n)))
+    hold = yd_fb = velocity = None
+    if st.timing.digital:  # the controller's sample: (3.1) computed, held, delayed (components/timing.py)
+        control = (j % st.timing.period) == 0
+        if st.timing.estimate_velocity:
+            velocity = timing.velocity(st.timing, p.timing, c.hold, y, control, st.dt_eff)
+            yd_fb = list(velocity[0])
+        hold = lambda fb: timing.push(st.timing, p.timing, c.hold, fb, control)  # noqa: E731
     with jax.named_scope("closed_loop"):
         x = stage(st, p, m, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=laws.needs_Ahat(st.laws), extra=norm_e,
-                  ahead=0.5 * (st.dt_eff / st.substeps), w=w)
+                  ahead=0.5 * (st.dt_eff / st.substeps), w=w, hold=hold, yd_fb=yd_fb)
     obs = observe(p.stop, y, x.e, x.extra)
     with jax.named_scope("stop_rule"):
         cut, diverged, joint = stop_check(st, p, obs, c.q, c.qd, x.qdd, alive)
@@ -138,7 +148,8 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
     with jax.named_scope("learning_law"):
         u_next = laws.update(st.laws, p.law, u_j, x, learns)  # each run's law, by its code
     with jax.named_scope("integrate"):
-        q_new, qd_new = advance(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t, x.ahead, w=w)
+        q_new, qd_new = advance(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t, x.ahead, w=w,
+                                fb=x.fb if st.timing.digital else None)
     with jax.named_scope("carry"):
         c = Carry(
             q=tuple(jnp.where(learns, q_new[i], c.q[i]) for i in range(n)),  # frozen after j*
@@ -146,6 +157,9 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
             max_abs=max_abs, norm_max=norm_max, q_rec=q_rec, status=status,
             j_star=j_star, stop_joint=stop_joint, cylinder=cylinder, box=box,
             saturated=None if x.saturated is None else c.saturated + (sampled & x.saturated).astype(jnp.int32),
+            hold=None if hold is None else timing.Hold(
+                slots=x.held, y_prev=None if velocity is None else velocity[1],
+                v=None if velocity is None else velocity[0]),
         )
         if st.tie:  # what the sample emits, in three more fusions of at most 7 outputs (one
             # fusion of all of them, of two dtypes, compiles to scalar code; these vectorise)

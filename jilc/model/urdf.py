@@ -49,7 +49,9 @@ class UrdfChain(NamedTuple):
     tip; ``links`` the n URDF links they move (joint i's child link, into which the
     links fixed to it are merged); ``lower``/``upper`` the joints' position limits
     [rad], (n,), or None when some joint of the chain has none (a continuous joint,
-    or a revolute one without both ``lower`` and ``upper``).
+    or a revolute one without both ``lower`` and ``upper``); ``effort`` the joints'
+    torque limits [N m] (the ``<limit effort>``), (n,), or None when some joint has
+    no positive one.
     """
 
     robot: Robot
@@ -57,6 +59,7 @@ class UrdfChain(NamedTuple):
     links: tuple
     lower: np.ndarray | None
     upper: np.ndarray | None
+    effort: np.ndarray | None = None
 
 
 def _fail(path: pathlib.Path, message: str):
@@ -288,7 +291,7 @@ def load_chain(path, base: str | None = None, tip: str | None = None,
     R = np.eye(3)
     prev = -1  # index into path_joints of the previous chain joint (-1: the base link)
     axes, links, masses, coms, inertias = [], [], [], [], []
-    viscous, coulomb, lower, upper = [], [], [], []
+    viscous, coulomb, lower, upper, effort = [], [], [], [], []
     for i, k in enumerate(chain):
         joint = path_joints[k]
         T = transform(prev, k)
@@ -328,6 +331,7 @@ def load_chain(path, base: str | None = None, tip: str | None = None,
         viscous.append(friction[0])
         coulomb.append(friction[1])
         lim = joint.limit
+        effort.append(float(lim.effort) if lim is not None and lim.effort is not None and lim.effort > 0 else None)
         if joint.type == "revolute" and lim is not None and lim.lower is not None and lim.upper is not None:
             lo, hi = float(lim.lower), float(lim.upper)
             if not lo < hi:
@@ -353,6 +357,7 @@ def load_chain(path, base: str | None = None, tip: str | None = None,
         links=tuple(path_joints[k].child for k in chain),
         lower=np.asarray(lower, dtype=np.float64) if limited else None,
         upper=np.asarray(upper, dtype=np.float64) if limited else None,
+        effort=np.asarray(effort, dtype=np.float64) if all(e is not None for e in effort) else None,
     )
 
 

@@ -57,7 +57,7 @@ def run_records(result, gain_sets=None) -> list:
       B dicts: algorithm, gain_set, gains, converged, diverged, iterations,
       paper_iterations, cut_trials, stop_times, stop_joints, max_error_norm,
       final_max_abs_error (n), eps, mu, disturbance_scale, disturbance_placement,
-      and the worst excursions over all trials outside the eps-hypercylinder and the
+      saturated_time (per trial, when the result has it), and the worst excursions over all trials outside the eps-hypercylinder and the
       CO box (``cylinder_excursion``, ``box_excursion``: how far [rad], how long [s],
       which joint (0-based, None if never outside), in which trial). Non-finite
       numbers are None.
@@ -85,6 +85,9 @@ def run_records(result, gain_sets=None) -> list:
             "mu": float(result.mu[b]),
             "disturbance_scale": float(result.disturbance_scale[b]),
             "disturbance_placement": result.placement[b],
+            # per trial, the time [s] some joint's command was beyond its limit (docs/robust.md)
+            **({} if result.saturated_time is None else
+               {"saturated_time": [_float(x) for x in result.saturated_time[b, :K]]}),
             **{f"{region}_excursion": {
                 "excess": float(w["excess"][b]), "time": float(w["time"][b]),
                 "joint": int(w["joint"][b]) if w["joint"][b] >= 0 else None,
