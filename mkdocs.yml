@@ -27,6 +27,7 @@ nav:
       - "Notebook: exploring results": notebooks/explore.ipynb
   - Your robot: robot.md
   - Learning laws: laws.md
+  - A real arm: robust.md
   - Reproducing the paper: paper.md
   - Tuning and identification: tuning.md
   - Scaling out: scaling-out.md

@@ -22,7 +22,8 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
 * ``paper``: ``docs/results/paper/*.json``, the ``summary.json`` of main jobs;
 * ``calibration``: ``docs/results/calibration.json`` and ``calibration.csv.gz``, written by
   ``python -m jilc.calibrate``;
-* ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``.
+* ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``;
+* ``robust``: ``docs/results/robust.json``, the ``summary.json`` of ``python -m jilc +experiment=robust``.
 
 The same module adds ``notebooks/explore.ipynb`` (outside ``docs/``) to the site, where
 mkdocs-jupyter renders it as a page.
@@ -413,8 +414,20 @@ def jobs_source() -> dict:
     return _read(RESULTS / "jobs.json")
 
 
+def robust_source() -> dict:
+    """``docs/results/robust.json``: the summary.json of ``python -m jilc +experiment=robust``
+    (docs/robust.md): its runs' floors and claims (``jilc.results.robust``)."""
+    from jilc.results import robust
+
+    summary = _read(RESULTS / "robust.json")
+    rows = robust.robust_rows(summary)
+    return {**summary, "tables": robust.tables(rows), "claims": robust.claims(rows),
+            "tail": robust.TAIL, "factor": robust.FACTOR}
+
+
 SOURCES = {"bench": bench_source, "tuning": tuning_source, "paper": paper_source,
-           "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source}
+           "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source,
+           "robust": robust_source}
 
 
 @lru_cache(maxsize=None)

@@ -69,7 +69,7 @@ def test_a_zero_torque_limit_leaves_the_arm_to_gravity_whatever_the_gains(zero_l
 
 def test_an_infinite_limit_is_no_limit(zero_limit):
     limited, free = zero_limit
-    assert np.all(limited.saturated_time[2] == 0.0) and np.all(free.saturated_time == 0.0)
+    assert np.all(limited.saturated_time[2] == 0.0) and free.saturated_time is None
     np.testing.assert_allclose(limited.u[2], free.u[0], rtol=ROUNDING, atol=ROUNDING * np.abs(free.u).max())
     np.testing.assert_allclose(limited.max_abs_error[2], free.max_abs_error[0], rtol=1e-10)
 
@@ -213,7 +213,8 @@ def test_digital_control_with_hold_delay_and_saturation_matches_the_numpy_refere
 
 
 @pytest.mark.parametrize("option, value, message", [
-    ("control_period", 0.05, "control_period: must be a positive multiple of the step dt_eff = 0.04 s, got 0.05"),
+    ("control_period", 0.05, "control_period: must be a positive multiple of the step dt_eff = 0.04 s (to 0.1 % "
+                       "of a step), got 0.05"),
     ("input_delay", 30, "input_delay: 30 control samples of 0.08 s are longer than the trial T = 2 s"),
 ])
 def test_bad_timing_is_a_one_line_error(model, option, value, message):
@@ -222,3 +223,79 @@ def test_bad_timing_is_a_one_line_error(model, option, value, message):
     with pytest.raises(ValueError) as err:
         prepare(robot, estimate, _gains(["set1"]), "bea", **{**kw, **PREP, **extra})
     assert str(err.value) == message
+
+
+# --- the config keys and the robust preset (docs/robust.md) ---------------------------
+
+
+def _compose(overrides):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from jilc.app import schema  # noqa: F401  (registers the structured config)
+    from jilc.app.paths import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return OmegaConf.to_container(compose(config_name="config", overrides=list(overrides)), resolve=True)
+
+
+def test_the_robust_preset_crosses_noise_limits_and_disturbances_in_one_batch():
+    from jilc.app.experiment import build_experiment
+
+    exp = build_experiment(_compose(["+experiment=robust"]))
+    assert exp.batch == 108 and exp.kwargs["sensor"] == "encoder"
+    sigma, limit = exp.kwargs["sensor_sigma"], exp.kwargs["torque_limit"]
+    assert sorted(set(sigma[:, 0])) == [0.0, 1e-4, 1e-3]
+    assert {tuple(x) for x in limit} == {(np.inf,) * 3, (1.0, 4.0, 1.0)}
+    assert sorted(set(exp.kwargs["eta_amplitude_sigma"])) == [0.0, 0.2]
+    assert exp.gain_sets[0] == "set1 sensor_sigma=0.0 torque_limit=none disturbance=off"
+    # runs of one condition differ in gain set and algorithm only
+    assert exp.algorithms[:9] == ("bea", "co", "ilc") * 3 and np.all(sigma[:36] == 0.0)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("arm.sensor=encoder arm.sensor_sigma=-1e-4", "arm.sensor_sigma: must be finite and >= 0, got -0.0001"),
+    ("arm.sensor_sigma=1e-4", "arm.sensor: sensor_sigma and sensor_quantum need sensor='encoder', got 'exact'"),
+    ("arm.torque_limit=-1", "arm.torque_limit: must be >= 0 (inf: no limit), got -1.0"),
+    ("arm.seed=1.5", "arm.seed: must be an integer or 6 integers, got 1.5"),
+    ("arm.control_period=0.0015", "arm.control_period: must be a positive multiple of the step"),
+    ("arm.control_period=0.002 arm.input_delay=5000", "arm.input_delay: 5000 control samples of 0.00200006 s are longer than the trial T = 6.28319 s"),
+    ("arm.torque_limit=urdf", "arm.torque_limit: `urdf` needs robot=urdf"),
+])
+def test_bad_arm_keys_are_one_line_errors_naming_the_key(override, message):
+    from jilc.app.errors import ConfigError
+    from jilc.app.experiment import build_experiment
+
+    with pytest.raises(ConfigError) as err:
+        build_experiment(_compose(override.split()))
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_the_robust_pages_claims_hold_on_the_committed_run():
+    import json
+    from pathlib import Path
+
+    from jilc.results import robust
+
+    summary = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "robust.json").read_text())
+    rows = robust.robust_rows(summary)
+    c = robust.claims(rows)
+    assert c["runs"] == 108 and summary["dt"] == pytest.approx(2 * np.pi / round(2 * np.pi / 1e-3))
+    assert c["off_all_converge"] and c["on_none_converge"]
+    assert c["bea_inside"] and c["bea_first_unsaturated"] and c["others_first_saturated"] and c["bea_most_saturated"]
+    assert 0 <= c["noise_extra_min"] <= c["noise_extra_max"]
+    # the floor by hand on one run: the median of its last 5 trials' max ||e||
+    r = next(r for r in summary["runs"] if "disturbance=on" in r["gain_set"])
+    e = np.asarray(r["max_error_norm"], dtype=float)
+    f, k = robust.floor(r["max_error_norm"])
+    assert f == np.median(e[-5:]) and e[k] <= 1.1 * f and np.all(e[:k] > 1.1 * f)
+
+
+def test_a_urdf_robots_effort_limits_are_its_torque_limits():
+    from jilc.app.experiment import _urdf_chain, build_experiment
+
+    cfg = _compose(["+experiment=ur5_sines", "arm.torque_limit=urdf"])
+    exp = build_experiment(cfg)
+    effort = _urdf_chain(cfg).effort
+    assert effort is not None and effort.shape == (exp.robot.n,) and np.all(effort > 0)
+    np.testing.assert_array_equal(exp.kwargs["torque_limit"], effort)

@@ -347,7 +347,7 @@ def _law_kwargs(law: dict, n: int) -> dict:
 
 ARM_KEYS = ("torque_limit", "sensor", "sensor_sigma", "sensor_quantum", "derivative", "savgol_window",
             "savgol_order", "derivative_cutoff", "seed", "eta_amplitude_sigma", "noise_torque_sigma",
-            "noise_torque_cutoff", "initial_error_sigma")
+            "noise_torque_cutoff", "initial_error_sigma", "control_period", "input_delay", "velocity_cutoff")
 
 
 def _torque_limit(value, cfg: dict):
@@ -407,7 +407,7 @@ def _per_run_arm(kwargs: dict, conditions: list, per_condition: int, n: int) -> 
     """The crossed options as per-run arrays in ``kwargs`` (runs condition-major)."""
     keys = {k for _, o in conditions for k in o}
     for k in keys:
-        if k in ("sensor", "derivative", "savgol_window", "savgol_order"):
+        if k in ("sensor", "derivative", "savgol_window", "savgol_order", "control_period"):
             values = {str(o.get(k, kwargs[k])) for _, o in conditions}
             if len(values) > 1:
                 raise ConfigError(f"arm.cross: {k} fixes the compiled program and must be one value, got {sorted(values)}")
@@ -419,7 +419,7 @@ def _per_run_arm(kwargs: dict, conditions: list, per_condition: int, n: int) -> 
         elif k in ("sensor_sigma", "sensor_quantum", "noise_torque_sigma", "initial_error_sigma"):
             vals = [np.broadcast_to(np.asarray(v, np.float64), (n,)) for v in vals]
         kwargs[k] = np.repeat(np.asarray(vals), per_condition, axis=0)
-        if k in ("derivative_cutoff", "noise_torque_cutoff") and any(v is None for v in vals):
+        if k in ("derivative_cutoff", "noise_torque_cutoff", "velocity_cutoff") and any(v is None for v in vals):
             if all(v is None for v in vals):
                 kwargs[k] = None
             else:  # a cutoff for the runs without that part is never used

@@ -213,6 +213,10 @@ class ArmConf:
     noise_torque_sigma: Any = _RUN["noise_torque_sigma"]  # [N m] white-noise std before the band's low-pass
     noise_torque_cutoff: Optional[float] = _RUN["noise_torque_cutoff"]  # [Hz] the noise torque's band
     initial_error_sigma: Any = _RUN["initial_error_sigma"]  # [rad] std of q_k(0) - q_d(0), a number or n
+    # [s] a digital controller's period, a multiple of sim.dt; null: the paper's continuous feedback
+    control_period: Optional[float] = _RUN["control_period"]
+    input_delay: Any = _RUN["input_delay"]  # [control samples] the digital controller's input delay
+    velocity_cutoff: Optional[float] = _RUN["velocity_cutoff"]  # [Hz] its encoder velocity's low-pass; null: none
     # Axes crossed with the runs (gain sets x algorithms x laws): name -> list of values; a
     # value is a dict of the keys above (with an optional `label`) or, for an axis named
     # after one of them, its value. Each run's label gains `name=label` per axis.

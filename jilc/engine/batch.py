@@ -579,9 +579,10 @@ def _timing_part(real: dict, B: int, N: int, dt_eff: float, T: float, dtype: str
         return
     period = float(control_period)
     m = int(round(period / dt_eff))
-    if not (np.isfinite(period) and m >= 1 and abs(m * dt_eff - period) <= 1e-9 * max(period, dt_eff)):
-        raise ValueError(f"control_period: must be a positive multiple of the step dt_eff = {dt_eff:g} s, "
-                         f"got {control_period!r}")
+    if not (np.isfinite(period) and m >= 1 and abs(m * dt_eff - period) <= 1e-3 * dt_eff):
+        raise ValueError(f"control_period: must be a positive multiple of the step dt_eff = {dt_eff:g} s "
+                         f"(to 0.1 % of a step), got {control_period!r}")
+    period = m * dt_eff  # the effective period
     d = np.asarray(input_delay)
     if d.dtype == bool or not np.issubdtype(d.dtype, np.integer) or d.shape not in ((), (B,)) or np.any(d < 0):
         raise ValueError(f"input_delay: must be an integer >= 0 (control samples) or {B} of them, got {input_delay!r}")

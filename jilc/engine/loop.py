@@ -121,5 +121,7 @@ def _run(robot, estimate, gains, algorithm, options: RunOptions) -> IlcResult:
     shape = (B, st.N, st.n, ctx.K, 0 if ctx.traj_idx is None else len(ctx.traj_idx))
     state = LoopState.initial(*shape) if options.resume_from is None else LoopState.from_dict(
         options.resume_from, *shape)
+    if not st.actuator.limits:  # no time saturated to record (the result's saturated_time is None)
+        state = state._replace(saturated=None)
     out = executor.run(batch, state, ctx)
     return final_result(batch, out.state, out.u, out.q, ctx.traj_idx, start)

@@ -49,7 +49,7 @@ class IlcResult:
       substeps: RK4 steps per sample.
       wall_time: seconds spent in :func:`jilc.run_ilc`.
       saturated_time: (B, K) per trial, the time [s] some joint's command was beyond
-        its torque limit (0 without limits; docs/robust.md).
+        its torque limit (docs/robust.md); None without limits.
     """
 
     algorithm: tuple  # (B,) str

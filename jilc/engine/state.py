@@ -142,9 +142,8 @@ class LoopState(NamedTuple):
         if q_k is not None:
             self.q_last[idx] = q_k[idx]
             self.traj[idx, k] = q_k[idx][:, traj_idx]
-        if self.saturated is not None:  # 0 without limits: an ideal actuator never saturates
-            sat = getattr(stats, "saturated", None)
-            self.saturated[idx, k] = 0.0 if sat is None else np.asarray(sat, np.float64)[idx] * st.dt_eff
+        if self.saturated is not None:  # a batch with torque limits (engine/loop.py)
+            self.saturated[idx, k] = np.asarray(stats.saturated, np.float64)[idx] * st.dt_eff
         self.iterations[idx] = k
         self.converged[:] |= goal
         self.diverged[:] |= div & self.active
