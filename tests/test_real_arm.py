@@ -121,11 +121,15 @@ def test_the_sensor_noise_has_its_sigma_and_is_independent_across_runs_and_trial
     robot, estimate, kw = model
     sigma = np.array([1e-4, 1e-3, 1e-3, 0.0])
     batch = prepare(robot, estimate, _gains(["set1"] * 4), "bea", **{**kw, "dt": 2e-3, "T": 2.0},
-                    sensor="encoder", sensor_sigma=sigma[:, None] * np.ones(3), seed=np.array([1, 2, 3, 4]))
+                    sensor="encoder", sensor_sigma=sigma[:, None] * np.ones(3), seed=np.array([1, 2, 3, 4]),
+                    noise_torque_sigma=0.05, noise_torque_cutoff=5.0)
     with jax.enable_x64(True):
-        draw = jax.jit(lambda k: randomness.draw(batch.st, batch.p, k).noise)
-        trials = [np.stack([np.asarray(x)[: batch.st.N + 1] for x in draw(jnp.full((4,), k, jnp.int32))])
-                  for k in (0, 1)]  # (n, N + 1, B) each
+        draw = jax.jit(lambda k: randomness.draw(batch.st, batch.p, k)[:2])
+        draws = [draw(jnp.full((4,), k, jnp.int32)) for k in (0, 1)]
+    trials = [np.stack([np.asarray(x)[: batch.st.N + 1] for x in d[0]]) for d in draws]  # (n, N + 1, B) each
+    # the band-limited noise torque has the std asked for (its 5 Hz band: few independent samples)
+    torque = np.concatenate([np.stack([np.asarray(x)[: batch.st.N + 1] for x in d[1]]).ravel() for d in draws])
+    assert abs(torque.std() / 0.05 - 1) < 0.15
     M = 3 * (batch.st.N + 1)
     for b in range(3):
         z = trials[0][:, :, b].ravel() / sigma[b]

@@ -9,7 +9,8 @@
 defaults:
   - override /algorithm: all
 arm:
-  sensor: encoder  # the update's rates by the default Savitzky-Golay fit (arm.derivative, 21 samples, degree 3)
+  sensor: encoder  # the update's rates by a Savitzky-Golay fit (arm.derivative) of degree 3
+  savgol_window: 101  # samples: 0.1 s at dt = 1e-3
   cross:
     sensor_sigma: [0.0, 1.0e-4, 1.0e-3]
     torque_limit:
@@ -17,7 +18,7 @@ arm:
       - {label: binding, torque_limit: [1.0, 4.0, 1.0]}  # [N m]: binds from the first trial (docs/robust.md)
     disturbance:
       - {label: "off"}
-      # eta's amplitude +-20 % per trial, a 5 Hz band of noise torque (0.05 N m white before
-      # its low-pass), 1 mrad reset errors
+      # eta's amplitude +-20 % per trial, a 5 Hz band of noise torque of std 0.05 N m,
+      # 1 mrad reset errors
       - {label: "on", eta_amplitude_sigma: 0.2, noise_torque_sigma: 0.05, noise_torque_cutoff: 5.0,
          initial_error_sigma: 1.0e-3}

@@ -210,7 +210,7 @@ class ArmConf:
     derivative_cutoff: Optional[float] = _RUN["derivative_cutoff"]  # [Hz] the lowpass derivative's
     seed: Any = _RUN["seed"]  # an integer: every run's draws (the same for every run of the batch)
     eta_amplitude_sigma: Any = _RUN["eta_amplitude_sigma"]  # relative std of eta's amplitude per trial
-    noise_torque_sigma: Any = _RUN["noise_torque_sigma"]  # [N m] white-noise std before the band's low-pass
+    noise_torque_sigma: Any = _RUN["noise_torque_sigma"]  # [N m] the band-limited noise torque's std
     noise_torque_cutoff: Optional[float] = _RUN["noise_torque_cutoff"]  # [Hz] the noise torque's band
     initial_error_sigma: Any = _RUN["initial_error_sigma"]  # [rad] std of q_k(0) - q_d(0), a number or n
     # [s] a digital controller's period, a multiple of sim.dt; null: the paper's continuous feedback

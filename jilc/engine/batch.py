@@ -557,8 +557,12 @@ def _real_arm(B, n, N, dt_eff, dtype, torque_limit, sensor, sensor_sigma, sensor
                 raise ValueError("noise_torque_cutoff: the noise torque needs a band [Hz], got None")
             lowpass = _lowpass(noise_torque_cutoff, B, dt_eff, N, "noise_torque_cutoff", dtype)
         out["variation"] = Varying(amplitude=bool(amp.any()), torque=bool(w.any()), initial=bool(q0.any()))
+        gain = None
+        if lowpass is not None:  # 1 / sqrt(2 B dt), B = 3 pi / (8 sqrt 2) f_c (components/variation.py)
+            cut = _per_run(noise_torque_cutoff, B, "noise_torque_cutoff")
+            gain = f(1.0 / np.sqrt(2.0 * (3.0 * np.pi / (8.0 * np.sqrt(2.0))) * cut * dt_eff))
         params["variation"] = VariationParams(amplitude=f(amp), torque=joints(w), torque_lowpass=lowpass,
-                                              initial=joints(q0))
+                                              torque_gain=gain, initial=joints(q0))
     seeds = _seeds(seed, B)
     if out["sensor"].noisy or out["variation"].any:
         params["key"] = randomness.keys(seeds)

@@ -72,7 +72,7 @@ class RunOptions:
     derivative_cutoff: float | np.ndarray | None = _batch(None, "the lowpass derivative's cutoff [Hz], scalar or (B,)")
     seed: int | np.ndarray = _batch(0, "each run's random seed, an integer or (B,)")
     eta_amplitude_sigma: float | np.ndarray = _batch(0.0, "relative std of eta's amplitude per trial, scalar or (B,)")
-    noise_torque_sigma: float | np.ndarray = _batch(0.0, "band-limited noise torque's std before its low-pass [N m]")
+    noise_torque_sigma: float | np.ndarray = _batch(0.0, "the band-limited noise torque's std [N m], (n,) or (B, n)")
     noise_torque_cutoff: float | np.ndarray | None = _batch(None, "the noise torque's band [Hz], scalar or (B,)")
     initial_error_sigma: float | np.ndarray = _batch(0.0, "std of q_k(0) - q_d(0) per trial [rad], (n,) or (B, n)")
     control_period: float | None = _batch(None, "a digital controller's period [s], a multiple of dt; None: continuous (3.1)")

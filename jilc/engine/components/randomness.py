@@ -65,8 +65,11 @@ def draw(st, p, trial) -> Draws:
         noise = _per_sample(st, _normal(trial_keys, STREAMS["noise"], (st.N + 1, st.n), dt), p.sensor.sigma)
     v, pv = st.variation, p.variation
     if v.torque:
-        z = jnp.moveaxis(_normal(trial_keys, STREAMS["torque"], (st.N + 1, st.n), dt), 0, -1)  # (N+1, n, B)
-        z = q_filter.filtfilt(2, pv.torque_lowpass, z)
+        # white noise over three trial lengths, the middle one kept: the filter's start-up
+        # transients stay outside the trial (the run's own shape: the same alone or in a batch)
+        M = st.N + 1
+        z = jnp.moveaxis(_normal(trial_keys, STREAMS["torque"], (3 * M, st.n), dt), 0, -1)  # (3M, n, B)
+        z = q_filter.filtfilt(2, pv.torque_lowpass, z)[M: 2 * M] * pv.torque_gain  # unit variance in its band
         torque = _per_sample(st, jnp.moveaxis(z, -1, 0), pv.torque)
     if v.initial:
         z = _normal(trial_keys, STREAMS["initial"], (st.n,), dt)
