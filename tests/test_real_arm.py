@@ -303,3 +303,26 @@ def test_a_urdf_robots_effort_limits_are_its_torque_limits():
     effort = _urdf_chain(cfg).effort
     assert effort is not None and effort.shape == (exp.robot.n,) and np.all(effort > 0)
     np.testing.assert_array_equal(exp.kwargs["torque_limit"], effort)
+
+
+def test_the_tuners_surrogate_saturates_as_the_engine_does():
+    """Unconstrained runs with a binding torque limit: the surrogate's trials are the
+    engine's (the same clip of u + u_fb inside the differentiable trial)."""
+    from jilc.tune.objective import diag_gains
+    from jilc.tune.run import _problem, perturbed_robot
+    from jilc.tune.surrogate import SurrogateSettings, run_iterations
+
+    robot, estimate, kw = jilc.calibrated_model()
+    kw = {**kw, "T": 1.0, "dt": 2e-2, "torque_limit": [1.0, 4.0, 1.0]}
+    factors = np.array([[1.0, 1.0, 1.0]])
+    problem = _problem(robot, estimate, ["ilc"], factors, kw)
+    assert problem.torque_limit.tolist() == [[1.0, 4.0, 1.0]]
+    gains = diag_gains(jilc.paper_gains("set3"))
+    out = jax.jit(lambda: run_iterations(problem, SurrogateSettings(dt=kw["dt"], iterations=2), gains))()
+    res = jilc.run_ilc(perturbed_robot(robot, factors), estimate, jilc.paper_gains("set3"), "ilc",
+                       **{**kw, "max_iterations": 2})
+    assert np.all(res.saturated_time > 0)  # the limit binds in both trials
+    np.testing.assert_allclose(np.asarray(out.max_abs_error).T, res.max_abs_error.max(axis=-1), rtol=1e-9)
+    free = jax.jit(lambda: run_iterations(problem._replace(torque_limit=None), SurrogateSettings(
+        dt=kw["dt"], iterations=2), gains))()
+    assert np.abs(np.asarray(free.max_abs_error) - np.asarray(out.max_abs_error)).max() > 1e-3

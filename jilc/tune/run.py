@@ -150,11 +150,13 @@ def _problem(robot, estimate, algorithms, factors, run_kwargs) -> Problem:
                    q_min=batch.q_min, q_max=batch.q_max, disturbance_scale=batch.disturbance_scale,
                    acceleration=places == {"acceleration"}, T=float(args.get("T", 2 * math.pi)),
                    reference=args.get("reference", batch.st.reference),
-                   disturbance=args.get("disturbance", batch.st.disturbance))
+                   disturbance=args.get("disturbance", batch.st.disturbance),
+                   torque_limit=None if not batch.st.actuator.limits else
+                   np.stack([np.asarray(x, np.float64) for x in batch.p.actuator.tau_max], axis=-1))
 
 
 _PREPARE_KEYS = ("dt", "substeps", "eps", "mu", "bounds", "disturbance_scale", "T", "divergence_guard",
-                 "reference", "disturbance", "disturbance_placement", "co_margin", "dtype")
+                 "reference", "disturbance", "disturbance_placement", "co_margin", "dtype", "torque_limit")
 
 _COMPILED: dict = {}  # fingerprint -> compiled value-and-gradient of the vmapped objective
 
@@ -162,7 +164,8 @@ _COMPILED: dict = {}  # fingerprint -> compiled value-and-gradient of the vmappe
 def _fingerprint(problem: Problem, s: SurrogateSettings, start: dict, S: int) -> str:
     h = hashlib.sha256()
     for x in (*problem.robot, *problem.estimate, problem.mass_factors, problem.algorithm, problem.eps,
-              problem.q_min, problem.q_max, problem.disturbance_scale, *start.values()):
+              problem.q_min, problem.q_max, problem.disturbance_scale, *start.values(),
+              *(() if problem.torque_limit is None else (problem.torque_limit,))):
         h.update(np.ascontiguousarray(np.asarray(x, np.float64)).tobytes())
     h.update(repr((problem.acceleration, problem.T, id(problem.reference), id(problem.disturbance), s, S)).encode())
     return h.hexdigest()

@@ -93,6 +93,7 @@ class Problem(NamedTuple):
     T: float
     reference: Callable  # t -> (q_d, q'_d, q''_d), each (..., n)
     disturbance: Callable  # t -> eta, (..., n)
+    torque_limit: np.ndarray | None = None  # (B, n) |u + u_fb| limits (docs/robust.md); None: none
 
     @property
     def batch(self) -> int:
@@ -127,7 +128,8 @@ def _batch(problem: Problem, s: SurrogateSettings):
                        Gains(*[np.eye(n)] * 4), algos, dt=s.dt, substeps=s.substeps, eps=problem.eps,
                        bounds=(problem.q_min, problem.q_max), disturbance_scale=problem.disturbance_scale,
                        T=problem.T, reference=problem.reference, disturbance=problem.disturbance,
-                       disturbance_placement="acceleration" if problem.acceleration else "torque")
+                       disturbance_placement="acceleration" if problem.acceleration else "torque",
+                       torque_limit=problem.torque_limit)  # saturation inside the surrogate (clip)
 
 
 def _diagonal(g: list, n: int) -> tuple:
