@@ -287,6 +287,7 @@ def test_the_robust_pages_claims_hold_on_the_committed_run():
     assert c["runs"] == 108 and summary["dt"] == pytest.approx(2 * np.pi / round(2 * np.pi / 1e-3))
     assert c["off_all_converge"] and c["on_none_converge"]
     assert c["bea_inside"] and c["bea_first_unsaturated"] and c["others_first_saturated"] and c["bea_most_saturated"]
+    assert c["bea_first_cut"]
     assert 0 <= c["noise_extra_min"] <= c["noise_extra_max"]
     # the floor by hand on one run: the median of its last 5 trials' max ||e||
     r = next(r for r in summary["runs"] if "disturbance=on" in r["gain_set"])
@@ -313,10 +314,10 @@ def test_the_tuners_surrogate_saturates_as_the_engine_does():
     from jilc.tune.surrogate import SurrogateSettings, run_iterations
 
     robot, estimate, kw = jilc.calibrated_model()
-    kw = {**kw, "T": 1.0, "dt": 2e-2, "torque_limit": [1.0, 4.0, 1.0]}
+    kw = {**kw, "T": 1.0, "dt": 2e-2, "torque_limit": [0.3, 1.0, 0.3]}
     factors = np.array([[1.0, 1.0, 1.0]])
     problem = _problem(robot, estimate, ["ilc"], factors, kw)
-    assert problem.torque_limit.tolist() == [[1.0, 4.0, 1.0]]
+    assert problem.torque_limit.tolist() == [[0.3, 1.0, 0.3]]
     gains = diag_gains(jilc.paper_gains("set3"))
     out = jax.jit(lambda: run_iterations(problem, SurrogateSettings(dt=kw["dt"], iterations=2), gains))()
     res = jilc.run_ilc(perturbed_robot(robot, factors), estimate, jilc.paper_gains("set3"), "ilc",
@@ -326,3 +327,13 @@ def test_the_tuners_surrogate_saturates_as_the_engine_does():
     free = jax.jit(lambda: run_iterations(problem._replace(torque_limit=None), SurrogateSettings(
         dt=kw["dt"], iterations=2), gains))()
     assert np.abs(np.asarray(free.max_abs_error) - np.asarray(out.max_abs_error)).max() > 1e-3
+
+
+def test_saturation_runs_pipelined_with_the_results_of_one_trial_per_call(model):
+    robot, estimate, kw = model
+    opts = {**kw, **SHORT, "torque_limit": [1.0, 4.0, 1.0]}
+    piped = jilc.run_ilc(robot, estimate, _gains(["set1"]), "ilc", pipeline=3, **opts)
+    single = jilc.run_ilc(robot, estimate, _gains(["set1"]), "ilc", pipeline=1, **opts)
+    assert np.all(single.saturated_time > 0)
+    np.testing.assert_allclose(piped.saturated_time, single.saturated_time, rtol=0, atol=1e-12)
+    _same(piped, 0, single, 0)

@@ -39,7 +39,8 @@ def robust_rows(summary: dict) -> list:
         rows.append(dict(gain_set=r["gain_set"].split()[0], algorithm=r["algorithm"], **condition(r["gain_set"]),
                          converged=r["converged"], iterations=r["iterations"], floor=f, within=within,
                          cut_trials=r["cut_trials"], cylinder_excess=r["cylinder_excursion"]["excess"],
-                         saturated=float(sum(sat)), saturated_first=float(sat[0]) if sat else 0.0))
+                         saturated=float(sum(sat)), saturated_first=float(sat[0]) if sat else 0.0,
+                         first_cut=r["stop_joints"][0] is not None))
     return rows
 
 
@@ -53,7 +54,8 @@ def tables(rows: list) -> dict:
     """The page's markdown tables: outcome per condition and algorithm; excursion and saturation."""
     algos = list(dict.fromkeys(r["algorithm"] for r in rows))
     keys = [k for k in rows[0] if k not in ("gain_set", "algorithm", "converged", "iterations", "floor", "within",
-                                            "cut_trials", "cylinder_excess", "saturated", "saturated_first")]
+                                            "cut_trials", "cylinder_excess", "saturated", "saturated_first",
+                                            "first_cut")]
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["gain_set"], *(r[k] for k in keys)), {})[r["algorithm"]] = r
@@ -93,6 +95,7 @@ def claims(rows: list) -> dict:
         bea_inside=max(r["cylinder_excess"] for r in bea) < min(r["cylinder_excess"] for r in others),
         bea_first_unsaturated=all(r["saturated_first"] == 0.0 for r in binding if r["algorithm"] == "bea"),
         others_first_saturated=all(r["saturated_first"] > 0.0 for r in binding if r["algorithm"] != "bea"),
+        bea_first_cut=all(r["first_cut"] for r in bea),
         bea_most_saturated=max(r["saturated"] for r in bea) > max(r["saturated"] for r in others),
         noise_extra_max=max(noisy[k] - base[k] for k in base),
         noise_extra_min=min(noisy[k] - base[k] for k in base),
