@@ -19,7 +19,7 @@ FIELDS = dataclasses.fields(RunOptions)
 
 
 def test_every_option_has_a_default_and_a_one_line_doc():
-    assert len(FIELDS) == 27
+    assert len(FIELDS) == 43  # 27, and the real arm's 16 (docs/robust.md)
     for f in FIELDS:
         assert f.default is not dataclasses.MISSING, f.name
         doc = f.metadata["doc"]

@@ -83,6 +83,23 @@ def run_ilc(robot: Robot, estimate: Robot, gains: Gains, algorithm, **options) -
         None for a run without it: u_{k+1} = Q(u_k + step), a zero-phase Butterworth
         low-pass over the whole grid after the trial; None (default): no filter.
       q_order: the Q filter's Butterworth order, 1 or 2 (default).
+      torque_limit: per-joint limits [N m] on the command u + u_fb, (n,) or (B, n),
+        inf where unlimited; None (default): an ideal actuator (docs/robust.md).
+      sensor: "exact" (default, the simulation's state) or "encoder" (positions
+        only, with Gaussian noise and quantisation; the update's rates from the
+        trial's measured samples).
+      sensor_sigma, sensor_quantum: the encoder's noise std and resolution [rad],
+        scalar, (n,) or (B, n) (0: none).
+      derivative, savgol_window, savgol_order, derivative_cutoff: the encoder
+        update's q', q'': "central", "savgol" (a Savitzky-Golay fit of that window
+        and degree) or "lowpass" (a zero-phase Butterworth at that cutoff [Hz]).
+      seed: each run's integer seed, scalar or (B,): its draws are fold_in(key, k).
+      eta_amplitude_sigma, noise_torque_sigma, noise_torque_cutoff, initial_error_sigma: per
+        trial, eta's relative amplitude std, a band-limited noise torque's std [N m]
+        and band [Hz], the std of q_k(0) - q_d(0) [rad].
+      control_period, input_delay, velocity_cutoff: a digital controller: (3.1)
+        every control_period seconds (a multiple of dt_eff), held, applied
+        input_delay control samples late; an encoder's velocity low-pass [Hz].
       memory_budget: bytes (or "4G") the run may use, instead of what is measured
         (default ``$JILC_MEMORY_BUDGET``, else the free memory; see
         :mod:`jilc.engine.memory`). A batch that does not fit runs as a sequence of
