@@ -28,6 +28,7 @@ nav:
   - Your robot: robot.md
   - Learning on your robot: your-robot.md
   - Learning laws: laws.md
+  - A real arm: robust.md
   - Reproducing the paper: paper.md
   - The calibration: calibration.md
   - Tuning and identification: tuning.md

@@ -47,6 +47,8 @@ class Carry(NamedTuple):
     stop_joint: jax.Array  # (B,) int32 joint that cut the trial (0-based), -1 if none
     cylinder: Excursion  # outside the BEA hypercylinder ||e|| >= eps
     box: Excursion  # outside the CO box
+    saturated: jax.Array | None = None  # (B,) int32 measured samples with a command beyond its limit
+    hold: object = None  # a digital controller's state (components/timing.py Hold), else None
 
     @property
     def alive(self) -> jax.Array:
@@ -63,6 +65,7 @@ class TrialStats(NamedTuple):
     diverged: jax.Array  # (B,) bool
     cylinder: Excursion  # worst excursion outside the eps-hypercylinder
     box: Excursion  # worst excursion outside the CO box
+    saturated: jax.Array | None = None  # (B,) int32 measured samples saturated (0 without limits)
 
 
 class Packing(NamedTuple):

@@ -1,0 +1,339 @@
+"""The real arm (docs/robust.md): torque saturation by hand-checkable cases, the
+encoder's derivative filters against SciPy, the noise statistics, reproducible draws
+(alone, in a batch, in sub-batches, resumed), the initial-state error, and the
+one-line errors of bad options."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.signal
+
+import jilc
+from jilc.engine.batch import prepare
+from jilc.engine.components import actuator, derivatives, q_filter, randomness
+from jilc.engine.components.sensor import Encoder, SensorParams, read
+from jilc.engine.memory import device_bytes, host_bytes
+
+SHORT = dict(dt=4e-2, T=2.0, max_iterations=3, mu=0.02)
+ROUNDING = 1e-12  # a run alone against the same run in a batch (tests/test_ilc.py's BATCH_RTOL)
+PREP = {k: v for k, v in SHORT.items() if k != "max_iterations"}  # prepare takes no loop option
+
+
+@pytest.fixture(scope="module")
+def model():
+    return jilc.calibrated_model()
+
+
+def _gains(names):
+    return jilc.stack_gains([jilc.paper_gains(g) for g in names])
+
+
+def test_saturation_clips_the_total_command_per_joint_and_flags_it():
+    tau_max = (jnp.array([1.0, 1.0]), jnp.array([2.0, jnp.inf]), jnp.array([0.5, 0.5]))
+    u = [jnp.array([0.4, -3.0]), jnp.array([-1.0, 50.0]), jnp.array([0.1, 0.2])]
+    fb = [jnp.array([0.5, 1.0]), jnp.array([-1.5, 0.0]), jnp.array([0.3, 0.0])]
+    tau, beyond = actuator.command(actuator.Saturating(), actuator.ActuatorParams(tau_max), u, fb)
+    # run 0: 0.9 (inside), -2.5 -> -2, 0.4 (inside); run 1: -2 -> -1, 50 (unlimited), 0.2
+    np.testing.assert_array_equal(np.stack(tau), [[0.9, -1.0], [-2.0, 50.0], [0.4, 0.2]])
+    np.testing.assert_array_equal(beyond, [True, True])
+    tau, beyond = actuator.command(actuator.Ideal(), None, u, fb)
+    assert beyond is None and np.array_equal(np.stack(tau), np.stack(u) + np.stack(fb))
+
+
+@pytest.fixture(scope="module")
+def zero_limit(model):
+    """set1 and set3 with every joint's torque limited to 0, set1 unlimited (inf), all
+    with the same seed's initial-state errors; and set1 without a limit."""
+    robot, estimate, kw = model
+    opts = {**kw, **SHORT, "initial_error_sigma": 1e-3, "seed": 7}
+    limited = jilc.run_ilc(robot, estimate, _gains(["set1", "set3", "set1"]), "ilc",
+                           torque_limit=[[0.0] * 3, [0.0] * 3, [np.inf] * 3], **opts)
+    free = jilc.run_ilc(robot, estimate, _gains(["set1"]), "ilc", **opts)
+    return limited, free
+
+
+def test_a_zero_torque_limit_leaves_the_arm_to_gravity_whatever_the_gains(zero_limit):
+    limited, free = zero_limit
+    N = len(limited.t) - 1
+    # no torque reaches the joints: both gain sets' arms fall the same way
+    np.testing.assert_array_equal(limited.q[0], limited.q[1])
+    assert np.abs(limited.q[0] - free.q[0]).max() > 0.1
+    # the command is nonzero at every sample after the first (e != 0): saturated throughout
+    dt = limited.dt
+    assert np.all(limited.saturated_time[:2] >= N * dt - 1e-12)
+    assert np.all(limited.saturated_time[:2] <= (N + 1) * dt + 1e-12)
+
+
+def test_an_infinite_limit_is_no_limit(zero_limit):
+    limited, free = zero_limit
+    assert np.all(limited.saturated_time[2] == 0.0) and free.saturated_time is None
+    np.testing.assert_allclose(limited.u[2], free.u[0], rtol=ROUNDING, atol=ROUNDING * np.abs(free.u).max())
+    np.testing.assert_allclose(limited.max_abs_error[2], free.max_abs_error[0], rtol=1e-10)
+
+
+def test_each_trial_starts_at_q_d0_plus_its_drawn_initial_error(zero_limit, model):
+    limited, free = zero_limit
+    q_d0 = np.asarray(jilc.desired(0.0)[0])
+    k = int(free.iterations[0])  # result.q is the last trial's
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(7), k), randomness.STREAMS["initial"])
+    delta = 1e-3 * np.asarray(jax.random.normal(key, (3,), jnp.float64))
+    np.testing.assert_allclose(free.q[0, 0], q_d0 + delta, rtol=0, atol=1e-15)
+
+
+def test_the_savgol_and_central_derivatives_are_scipys():
+    rng = np.random.default_rng(0)
+    dt = 1e-2
+    y = np.sin(np.arange(300) * dt * 3.0)[:, None, None] + 1e-4 * rng.normal(size=(300, 2, 3))
+    for window, order in ((3, 2), (21, 3)):
+        for d in (1, 2):
+            ours = np.asarray(derivatives.savgol(jnp.asarray(y), window, order, d, dt))
+            ref = scipy.signal.savgol_filter(y, window, order, deriv=d, delta=dt, axis=0, mode="interp")
+            np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    central = np.asarray(derivatives.savgol(jnp.asarray(y), 3, 2, 1, dt))
+    np.testing.assert_allclose(central, np.gradient(y, dt, axis=0, edge_order=2), rtol=1e-10, atol=1e-10)
+
+
+def test_the_lowpass_derivative_is_filtfilt_then_central_differences():
+    rng = np.random.default_rng(1)
+    dt, cutoff = 1e-2, np.array([5.0, 8.0, 12.0])
+    y = np.cumsum(rng.normal(size=(200, 2, 3)), axis=0) * 1e-3
+    qp = q_filter.params(2, cutoff, dt)
+    yd, ydd = derivatives.rates(Encoder(derivative="lowpass"), SensorParams((), (), qp), jnp.asarray(y), dt)
+    for b in range(3):
+        bb, aa = scipy.signal.butter(2, cutoff[b], fs=1 / dt)
+        smooth = scipy.signal.filtfilt(bb, aa, y[:, :, b], axis=0)
+        np.testing.assert_allclose(np.asarray(yd)[:, :, b], np.gradient(smooth, dt, axis=0, edge_order=2),
+                                   rtol=1e-7, atol=1e-9)
+        ref = scipy.signal.savgol_filter(smooth, 3, 2, deriv=2, delta=dt, axis=0, mode="interp")
+        np.testing.assert_allclose(np.asarray(ydd)[:, :, b], ref, rtol=1e-7, atol=1e-7 * np.abs(ref).max())
+
+
+def test_quantisation_rounds_to_the_encoders_resolution():
+    p = SensorParams(sigma=(), quantum=(jnp.array([0.01, 0.0]),))
+    y = read(Encoder(quantised=True), p, [jnp.array([0.0149, 0.0149])], [jnp.array([0.0002, 0.0])])
+    np.testing.assert_allclose(np.asarray(y[0]), [0.02, 0.0149], rtol=0, atol=1e-15)  # 0.0151 -> 0.02; run 1 unquantised
+
+
+def test_the_sensor_noise_has_its_sigma_and_is_independent_across_runs_and_trials(model):
+    robot, estimate, kw = model
+    sigma = np.array([1e-4, 1e-3, 1e-3, 0.0])
+    batch = prepare(robot, estimate, _gains(["set1"] * 4), "bea", **{**kw, "dt": 2e-3, "T": 2.0},
+                    sensor="encoder", sensor_sigma=sigma[:, None] * np.ones(3), seed=np.array([1, 2, 3, 4]),
+                    noise_torque_sigma=0.05, noise_torque_cutoff=5.0)
+    with jax.enable_x64(True):
+        draw = jax.jit(lambda k: randomness.draw(batch.st, batch.p, k)[:2])
+        draws = [draw(jnp.full((4,), k, jnp.int32)) for k in (0, 1)]
+    trials = [np.stack([np.asarray(x)[: batch.st.N + 1] for x in d[0]]) for d in draws]  # (n, N + 1, B) each
+    # the band-limited noise torque has the std asked for (its 5 Hz band: few independent samples)
+    torque = np.concatenate([np.stack([np.asarray(x)[: batch.st.N + 1] for x in d[1]]).ravel() for d in draws])
+    assert abs(torque.std() / 0.05 - 1) < 0.15
+    M = 3 * (batch.st.N + 1)
+    for b in range(3):
+        z = trials[0][:, :, b].ravel() / sigma[b]
+        assert abs(z.mean()) < 4 / np.sqrt(M) and abs(z.var() - 1) < 4 * np.sqrt(2 / M)
+    assert np.all(trials[0][:, :, 3] == 0.0)
+    corr = lambda a, b: np.corrcoef(a.ravel(), b.ravel())[0, 1]  # noqa: E731
+    assert abs(corr(trials[0][:, :, 1], trials[0][:, :, 2])) < 4 / np.sqrt(M)  # across runs
+    assert abs(corr(trials[0][:, :, 1], trials[1][:, :, 1])) < 4 / np.sqrt(M)  # across trials
+    assert abs(corr(trials[0][:, :-1, 1], trials[0][:, 1:, 1])) < 4 / np.sqrt(M)  # across samples
+
+
+NOISY = dict(sensor="encoder", sensor_sigma=1e-4, sensor_quantum=1e-5, eta_amplitude_sigma=0.2,
+             noise_torque_sigma=0.5, noise_torque_cutoff=5.0, initial_error_sigma=1e-3)
+
+
+def _noisy(model, idx, **extra):
+    robot, estimate, kw = model
+    algos, seeds = ["bea", "co", "ilc"], np.array([3, 4, 5])
+    return jilc.run_ilc(robot, estimate, _gains(["set1"] * len(idx)), [algos[i] for i in idx],
+                        seed=seeds[idx], **{**kw, **SHORT, **NOISY, **extra})
+
+
+def _same(a, i, b, j, rtol=ROUNDING):
+    assert a.iterations[i] == b.iterations[j] and a.converged[i] == b.converged[j]
+    np.testing.assert_array_equal(a.cut[i], b.cut[j])
+    np.testing.assert_allclose(a.max_abs_error[i], b.max_abs_error[j], rtol=rtol)
+    np.testing.assert_allclose(a.u[i], b.u[j], rtol=rtol, atol=rtol * np.abs(b.u[j]).max())
+    np.testing.assert_allclose(a.q[i], b.q[j], rtol=rtol, atol=1e-12)
+
+
+def test_a_runs_draws_are_the_same_alone_in_a_batch_in_sub_batches_and_resumed(model):
+    states = []
+    keep = lambda s: states.append({k: np.array(v) for k, v in s.items()})  # noqa: E731
+    batch = _noisy(model, [0, 1, 2], checkpoint=keep)
+    alone = _noisy(model, [1], checkpoint=lambda s: None)
+    _same(batch, 1, alone, 0)
+    N, K = int(round(SHORT["T"] / SHORT["dt"])), SHORT["max_iterations"]
+    budget = host_bytes(3, N, 3, K, checkpoint=True) + device_bytes(1, N, 3)  # one run per sub-batch
+    split = _noisy(model, [0, 1, 2], memory_budget=budget, checkpoint=lambda s: None)
+    for b in range(3):
+        _same(batch, b, split, b)
+    resumed = _noisy(model, [0, 1, 2], resume_from=states[1], checkpoint=lambda s: None)
+    for b in range(3):
+        _same(batch, b, resumed, b, rtol=0.0)
+    # the encoder's readings are multiples of its resolution
+    assert np.allclose(batch.q / 1e-5, np.round(batch.q / 1e-5), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("sensor_sigma", -1e-4, "sensor_sigma: must be finite and >= 0, got -0.0001"),
+    ("torque_limit", [-1.0, 1.0, 1.0], "torque_limit: must be >= 0 (inf: no limit), got -1.0"),
+    ("seed", 1.5, "seed: must be an integer or 1 integers, got 1.5"),
+    ("seed", "one", "seed: must be an integer or 1 integers, got 'one'"),
+    ("savgol_window", 4, "savgol_window: must be odd"),
+    ("derivative", "spline", "derivative: unknown name 'spline'"),
+    ("noise_torque_sigma", 0.5, "noise_torque_cutoff: the noise torque needs a band [Hz], got None"),
+    ("eta_amplitude_sigma", -0.1, "eta_amplitude_sigma: must be finite and >= 0"),
+])
+def test_bad_real_arm_options_are_one_line_errors_naming_the_option(model, option, value, message):
+    robot, estimate, kw = model
+    extra = {"sensor": "encoder"} if option in ("sensor_sigma", "savgol_window", "derivative") else {}
+    with pytest.raises(ValueError) as err:
+        prepare(robot, estimate, _gains(["set1"]), "bea", **{**kw, **PREP, **extra, option: value})
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_digital_control_with_hold_delay_and_saturation_matches_the_numpy_reference():
+    """Two trials of a digital controller (period 3 samples, input delay 2 control
+    samples) with a binding torque limit, against jilc/bench/numpy_ref.py's trial."""
+    from jilc.bench import numpy_ref as nr
+
+    robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
+    set1 = jilc.paper_gains("set1")
+    opts = dict(dt=4e-2, T=2.0, algorithm="ilc", max_iterations=2, mu=1e-12, torque_limit=[1.0, 4.0, 1.0])
+    limit = opts.pop("torque_limit")
+    res = jilc.run_ilc(robot, estimate, set1, opts.pop("algorithm"), torque_limit=limit, control_period=0.12,
+                       input_delay=2, **opts)
+    ref = nr.run(robot, estimate, *set1, algorithm="ilc", torque_limit=limit, control_period=3, input_delay=2, **opts)
+    np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=1e-9)
+    np.testing.assert_allclose(res.u[0], ref["u_last"], rtol=0, atol=1e-9 * np.abs(ref["u_last"]).max())
+    assert np.all(res.saturated_time[0] > 0)  # the limit binds
+    # the hold and the delay make a difference the comparison sees
+    cont = nr.run(robot, estimate, *set1, algorithm="ilc", torque_limit=limit, **opts)
+    assert np.abs(cont["max_abs_error"] - ref["max_abs_error"]).max() > 1e-3
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("control_period", 0.05, "control_period: must be a positive multiple of the step dt_eff = 0.04 s (to 0.1 % "
+                       "of a step), got 0.05"),
+    ("input_delay", 30, "input_delay: 30 control samples of 0.08 s are longer than the trial T = 2 s"),
+])
+def test_bad_timing_is_a_one_line_error(model, option, value, message):
+    robot, estimate, kw = model
+    extra = {"control_period": 0.08, option: value}
+    with pytest.raises(ValueError) as err:
+        prepare(robot, estimate, _gains(["set1"]), "bea", **{**kw, **PREP, **extra})
+    assert str(err.value) == message
+
+
+# --- the config keys and the robust preset (docs/robust.md) ---------------------------
+
+
+def _compose(overrides):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from jilc.app import schema  # noqa: F401  (registers the structured config)
+    from jilc.app.paths import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return OmegaConf.to_container(compose(config_name="config", overrides=list(overrides)), resolve=True)
+
+
+def test_the_robust_preset_crosses_noise_limits_and_disturbances_in_one_batch():
+    from jilc.app.experiment import build_experiment
+
+    exp = build_experiment(_compose(["+experiment=robust"]))
+    assert exp.batch == 108 and exp.kwargs["sensor"] == "encoder"
+    sigma, limit = exp.kwargs["sensor_sigma"], exp.kwargs["torque_limit"]
+    assert sorted(set(sigma[:, 0])) == [0.0, 1e-4, 1e-3]
+    assert {tuple(x) for x in limit} == {(np.inf,) * 3, (1.0, 4.0, 1.0)}
+    assert sorted(set(exp.kwargs["eta_amplitude_sigma"])) == [0.0, 0.2]
+    assert exp.gain_sets[0] == "set1 sensor_sigma=0.0 torque_limit=none disturbance=off"
+    # runs of one condition differ in gain set and algorithm only
+    assert exp.algorithms[:9] == ("bea", "co", "ilc") * 3 and np.all(sigma[:36] == 0.0)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("arm.sensor=encoder arm.sensor_sigma=-1e-4", "arm.sensor_sigma: must be finite and >= 0, got -0.0001"),
+    ("arm.sensor_sigma=1e-4", "arm.sensor: sensor_sigma and sensor_quantum need sensor='encoder', got 'exact'"),
+    ("arm.torque_limit=-1", "arm.torque_limit: must be >= 0 (inf: no limit), got -1.0"),
+    ("arm.seed=1.5", "arm.seed: must be an integer or 6 integers, got 1.5"),
+    ("arm.control_period=0.0015", "arm.control_period: must be a positive multiple of the step"),
+    ("arm.control_period=0.002 arm.input_delay=5000", "arm.input_delay: 5000 control samples of 0.00200006 s are longer than the trial T = 6.28319 s"),
+    ("arm.torque_limit=urdf", "arm.torque_limit: `urdf` needs robot=urdf"),
+])
+def test_bad_arm_keys_are_one_line_errors_naming_the_key(override, message):
+    from jilc.app.errors import ConfigError
+    from jilc.app.experiment import build_experiment
+
+    with pytest.raises(ConfigError) as err:
+        build_experiment(_compose(override.split()))
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_the_robust_pages_claims_hold_on_the_committed_run():
+    import json
+    from pathlib import Path
+
+    from jilc.results import robust
+
+    summary = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "robust.json").read_text())
+    rows = robust.robust_rows(summary)
+    c = robust.claims(rows)
+    assert c["runs"] == 108 and summary["dt"] == pytest.approx(2 * np.pi / round(2 * np.pi / 1e-3))
+    assert c["off_all_converge"] and c["on_none_converge"]
+    assert c["bea_inside"] and c["bea_first_unsaturated"] and c["others_first_saturated"] and c["bea_most_saturated"]
+    assert c["bea_first_cut"]
+    assert 0 <= c["noise_extra_min"] <= c["noise_extra_max"]
+    # the floor by hand on one run: the median of its last 5 trials' max ||e||
+    r = next(r for r in summary["runs"] if "disturbance=on" in r["gain_set"])
+    e = np.asarray(r["max_error_norm"], dtype=float)
+    f, k = robust.floor(r["max_error_norm"])
+    assert f == np.median(e[-5:]) and e[k] <= 1.1 * f and np.all(e[:k] > 1.1 * f)
+
+
+def test_a_urdf_robots_effort_limits_are_its_torque_limits():
+    from jilc.app.experiment import _urdf_chain, build_experiment
+
+    cfg = _compose(["+experiment=ur5_sines", "arm.torque_limit=urdf"])
+    exp = build_experiment(cfg)
+    effort = _urdf_chain(cfg).effort
+    assert effort is not None and effort.shape == (exp.robot.n,) and np.all(effort > 0)
+    np.testing.assert_array_equal(exp.kwargs["torque_limit"], effort)
+
+
+def test_the_tuners_surrogate_saturates_as_the_engine_does():
+    """Unconstrained runs with a binding torque limit: the surrogate's trials are the
+    engine's (the same clip of u + u_fb inside the differentiable trial)."""
+    from jilc.tune.objective import diag_gains
+    from jilc.tune.run import _problem, perturbed_robot
+    from jilc.tune.surrogate import SurrogateSettings, run_iterations
+
+    robot, estimate, kw = jilc.calibrated_model()
+    kw = {**kw, "T": 1.0, "dt": 2e-2, "torque_limit": [0.3, 1.0, 0.3]}
+    factors = np.array([[1.0, 1.0, 1.0]])
+    problem = _problem(robot, estimate, ["ilc"], factors, kw)
+    assert problem.torque_limit.tolist() == [[0.3, 1.0, 0.3]]
+    gains = diag_gains(jilc.paper_gains("set3"))
+    out = jax.jit(lambda: run_iterations(problem, SurrogateSettings(dt=kw["dt"], iterations=2), gains))()
+    res = jilc.run_ilc(perturbed_robot(robot, factors), estimate, jilc.paper_gains("set3"), "ilc",
+                       **{**kw, "max_iterations": 2})
+    assert np.all(res.saturated_time > 0)  # the limit binds in both trials
+    np.testing.assert_allclose(np.asarray(out.max_abs_error).T, res.max_abs_error.max(axis=-1), rtol=1e-9)
+    free = jax.jit(lambda: run_iterations(problem._replace(torque_limit=None), SurrogateSettings(
+        dt=kw["dt"], iterations=2), gains))()
+    assert np.abs(np.asarray(free.max_abs_error) - np.asarray(out.max_abs_error)).max() > 1e-3
+
+
+def test_saturation_runs_pipelined_with_the_results_of_one_trial_per_call(model):
+    robot, estimate, kw = model
+    opts = {**kw, **SHORT, "torque_limit": [1.0, 4.0, 1.0]}
+    piped = jilc.run_ilc(robot, estimate, _gains(["set1"]), "ilc", pipeline=3, **opts)
+    single = jilc.run_ilc(robot, estimate, _gains(["set1"]), "ilc", pipeline=1, **opts)
+    assert np.all(single.saturated_time > 0)
+    np.testing.assert_allclose(piped.saturated_time, single.saturated_time, rtol=0, atol=1e-12)
+    _same(piped, 0, single, 0)
