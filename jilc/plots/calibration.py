@@ -55,7 +55,7 @@ LINEAR_COLUMNS = ("co_margin", "scale")
 GOAL = 2  # the band around the paper's counts
 
 
-def _free_columns(screen: dict) -> list:
+def free_columns(screen: dict) -> list:
     """The unknowns that vary among a family's variants (fixed ones get no panel)."""
     return [k for k in LOG_COLUMNS + LINEAR_COLUMNS
             if k in screen and np.ptp(np.asarray(screen[k], float)) > 1e-9 * max(1.0, np.abs(screen[k]).max())]
@@ -78,7 +78,7 @@ def plot_counts(screens: dict, path, family: str, paper=(19, 13, 20, 16, 13, 9))
     s = screens[family]
     ok = np.asarray(s["reached"], bool)
     its = np.asarray(s["iterations"], float)[ok]
-    cols = _free_columns({k: np.asarray(v)[ok] if k in LOG_COLUMNS + LINEAR_COLUMNS else v for k, v in s.items()})
+    cols = free_columns({k: np.asarray(v)[ok] if k in LOG_COLUMNS + LINEAR_COLUMNS else v for k, v in s.items()})
     rows = max(len(cols), 1)
     if not cols:  # a discrete family: the counts against its variants
         fig = _new_figure(7.0, 3.5)
@@ -127,14 +127,14 @@ def plot_pairs(screens: dict, path, family: str | None = None):
     """Pairwise scatter of the free unknowns of one family's variants that meet the goal
     at the screen's step (counts within +-2, claims 1-6; where none does, claims 1-6 but
     5), over all its variants (grey): how well the data pin the unknowns."""
-    name = family or max(screens, key=lambda f: len(_free_columns(screens[f])))
+    name = family or max(screens, key=lambda f: len(free_columns(screens[f])))
     s = screens[name]
-    cols = _free_columns(s)
+    cols = free_columns(s)
     m = len(cols) - 1  # rows: cols[1:], columns: cols[:-1]
     fig = _new_figure(1.7 * m + 1, 1.7 * m + 1)
-    goal, label = _goal(s), "claims 1-6"
+    goal, label = goal_mask(s), "claims 1-6"
     if not goal.any():
-        goal, label = _goal(s, skip=(4,)), "claims 1-4 and 6 (none holds 5)"
+        goal, label = goal_mask(s, skip=(4,)), "claims 1-4 and 6 (none holds 5)"
     near = (np.asarray(s["distance"]) <= np.quantile(s["distance"], 0.05)) & ~goal
     for i, a in enumerate(cols[1:]):
         for j, b in enumerate(cols[: i + 1]):
@@ -159,7 +159,7 @@ def plot_pairs(screens: dict, path, family: str | None = None):
     return _save(fig, path)
 
 
-def _goal(s: dict, paper=(19, 13, 20, 16, 13, 9), skip=()) -> np.ndarray:
+def goal_mask(s: dict, paper=(19, 13, 20, 16, 13, 9), skip=()) -> np.ndarray:
     """(V,) bool: counts within +-GOAL of ``paper`` and every claim of ``s["claims"]`` but ``skip`` held."""
     its, claims = np.asarray(s["iterations"]), np.asarray(s["claims"], bool)
     keep = [k for k in range(claims.shape[1]) if k not in skip]

@@ -197,9 +197,9 @@ def _recorded_screens(lad: dict, fams, settings) -> tuple:
 def pairs_family(screens: dict) -> str:
     """The family of the pairs figure: most screened variants that meet the goal at the
     screen's step but for claim 5 (ties: the later, freer family)."""
-    from ...plots.calibration import _goal
+    from ...plots.calibration import goal_mask
 
-    return max(reversed(list(screens)), key=lambda f: int(_goal(screens[f], skip=(4,)).sum()))
+    return max(reversed(list(screens)), key=lambda f: int(goal_mask(screens[f], skip=(4,)).sum()))
 
 
 def run_ladder(cfg: dict, outdir) -> dict:
@@ -367,17 +367,17 @@ def ranges_table(screens: dict, skip=(4,)) -> str:
     """Per family: how many screened variants have every count within +-2 of the paper's
     and claims 1-6 held (the goal at the screen's step), how many do but for the claims
     in ``skip`` (0-based; default claim 5), and the range of each unknown among the latter."""
-    from ...plots.calibration import _free_columns, _goal
+    from ...plots.calibration import free_columns, goal_mask
 
     head = ["| family | goal at 1e-3 | all but claim 5 | unknowns among those (min–max) |", "|---|---|---|---|"]
     for name, s in screens.items():
-        near = _goal(s, skip=skip)
+        near = goal_mask(s, skip=skip)
         cells = []
-        for k in _free_columns(s):
+        for k in free_columns(s):
             x = np.asarray(s[k], float)[near]
             if x.size:
                 cells.append(f"{k} {x.min():.3g}–{x.max():.3g}")
         if near.any():
             cells.append("placement " + ", ".join(sorted(set(np.asarray(s["placement"])[near].tolist()))))
-        head.append(f"| {name} | {int(_goal(s).sum())} | {int(near.sum())} | {'; '.join(cells) or '–'} |")
+        head.append(f"| {name} | {int(goal_mask(s).sum())} | {int(near.sum())} | {'; '.join(cells) or '–'} |")
     return "\n".join(head)
