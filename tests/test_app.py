@@ -512,7 +512,7 @@ STOP = 3
 
 def _slow_job(run_dir):
     return ["sim.dt=0.02", "ilc.max_iterations=6", "ilc.mu=1e-6", "gain_sets=[set1,set2]", "output.figures=false",
-            "output.rho=false", "output.progress=false", f"hydra.run.dir={run_dir}"]
+            "output.rho=false", "output.progress=false", "output.checkpoint_interval=0", f"hydra.run.dir={run_dir}"]
 
 
 def _interrupt(run_dir, sig):

@@ -231,7 +231,7 @@ def test_a_groups_checkpoints_resume_each_job_to_its_uninterrupted_result(sweeps
 
     basic, _, _ = sweeps["basic"]
     overrides = [[*SMALL, f"gains.learning_scale={s}", "estimate.mass_scale=1.0"] for s in (0.75, 1.25)]
-    jobs = _jobs(overrides, tmp_path)
+    jobs = _jobs([[*o, "output.checkpoint_interval=0"] for o in overrides], tmp_path)
     run_group(jobs)  # leaves each job's checkpoint.npz (write_job would remove it)
     for job, o, ref in zip(jobs, overrides, ("1", "4")):  # the basic sweep's jobs of these configs
         with np.load(job.outdir / "checkpoint.npz") as z:
@@ -306,3 +306,40 @@ def test_a_launcher_naming_a_missing_plugin_is_a_one_line_error_and_writes_nothi
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert proc.stderr.startswith(message) and proc.stderr.count("\n") == 1
     assert not sweep.exists()
+
+
+def test_a_group_interrupted_mid_run_resumes_each_job_to_its_uninterrupted_result(sweeps, tmp_path, monkeypatch):
+    """A group stopped after its checkpoint of iteration 2 (of 3: trials still to run)
+    resumes job by job to the basic launcher's results (floats to ROUNDING: the group's
+    first trials ran in a batch of 4 runs on 2 devices, compiled apart)."""
+    import jilc.app.checkpoint as ckpt
+    from hydra_plugins.jilc_batched_launcher._batch import run_group
+    from jilc.app.job import run_job
+    from jilc.results import load
+
+    save = ckpt.save
+
+    def save_then_stop(path, state, fp):
+        save(path, state, fp)
+        if int(state["next_k"]) == 2:
+            raise KeyboardInterrupt  # a kill after the save: what is on disk is the checkpoint
+
+    monkeypatch.setattr(ckpt, "save", save_then_stop)
+    basic, _, _ = sweeps["basic"]
+    overrides = [[*SMALL, f"gains.learning_scale={s}", "estimate.mass_scale=1.0"] for s in (0.75, 1.25)]
+    jobs = _jobs([[*o, "output.checkpoint_interval=0"] for o in overrides], tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        run_group(jobs)
+    monkeypatch.setattr(ckpt, "save", save)
+    for job, o, ref in zip(jobs, overrides, ("1", "4")):
+        with np.load(job.outdir / "checkpoint.npz") as z:
+            assert int(z["next_k"]) == 2  # mid-run: iteration 2 is still to run
+        run_job(_compose([*o, "resume=true"]), job.outdir)
+        a, b = load(job.outdir), load(basic / ref)
+        assert [r["iterations"] for r in a.runs] == [r["iterations"] for r in b.runs]
+        assert not (job.outdir / "checkpoint.npz").exists()
+        for key in b.arrays:
+            if b[key].dtype.kind == "f":
+                np.testing.assert_allclose(a[key], b[key], rtol=ROUNDING, atol=1e-14, err_msg=key)
+            else:
+                assert a[key].tobytes() == b[key].tobytes(), key

@@ -31,7 +31,7 @@ __all__ = ["Job", "group_key", "groups", "run_group", "take_runs", "take_state",
 
 # IlcResult fields with a trial axis after the run axis (trimmed to the job's own trials).
 PER_TRIAL = ("stop_time", "cut", "stop_joint", "max_abs_error", "error_norm_max", "traj")
-SHARED = ("t", "traj_t", "dt", "substeps", "wall_time")  # the same for every run of a call
+SHARED = ("t", "traj_t", "dt", "substeps", "wall_time", "lanes")  # the same for every run of a call
 
 
 @dataclass(frozen=True)
@@ -158,7 +158,7 @@ def take_runs(result, rows: slice):
 
 def take_state(state: dict, rows: slice) -> dict:
     """The loop state (LoopState.to_dict) of the runs ``rows``: u has its run axis second."""
-    return {k: v if k == "next_k" else v[:, rows] if k == "u" else v[rows] for k, v in state.items()}
+    return {k: v if np.ndim(v) == 0 else v[:, rows] if k == "u" else v[rows] for k, v in state.items()}
 
 
 def _rows(jobs) -> list:
@@ -181,6 +181,8 @@ def run_group(jobs) -> list:
     def checkpoint(state: dict) -> None:
         for save, r in zip(saves, rows):
             save(take_state(state, r))
+
+    checkpoint.due = lambda k: any(save.due(k) for save in saves)  # then every job's share is saved
 
     show = any(j.cfg["output"]["progress"] for j in jobs)
     result = run_ilc(robot, estimate, gains, algorithms, save_trajectories=trajectory_every(jobs[0].cfg, jobs[0].exp),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 
 from ..engine import distributed
@@ -17,7 +18,7 @@ from .experiment import Experiment, build_experiment
 from .schema import typed_config
 
 __all__ = ["MAX_TRAJECTORY_RUNS", "COMPLETE", "run_job", "plan_job", "run_engine", "write_job", "job_rho",
-           "trajectory_every", "checkpointer", "log_start", "grid_rows"]
+           "trajectory_every", "final_signals", "Checkpointer", "checkpointer", "log_start", "grid_rows"]
 
 log = logging.getLogger("jilc")
 
@@ -57,8 +58,9 @@ def _agreed(flag: bool, key: str) -> bool:
 def run_job(cfg: dict, outdir) -> dict | None:
     """Run one job from a config dict into ``outdir``; returns the summary.
 
-    After every ``output.checkpoint_every`` iterations the loop state (u_k and the
-    histories) is saved atomically to ``checkpoint.npz``. With ``resume=true`` a job
+    After every ``output.checkpoint_every`` iterations, at least
+    ``output.checkpoint_interval`` seconds after the last save, the loop state (u_k and
+    the histories) is saved atomically to ``checkpoint.npz``. With ``resume=true`` a job
     whose results are complete is skipped, and an interrupted one continues from its
     checkpoint. summary.json is written last; the checkpoint is removed after it.
     (The batching launcher, hydra_plugins/jilc_batched_launcher, runs the same steps
@@ -110,15 +112,46 @@ def trajectory_every(cfg: dict, exp: Experiment) -> int:
     return cfg["output"]["trajectory_every"] if exp.batch <= MAX_TRAJECTORY_RUNS else 0
 
 
-def checkpointer(cfg: dict, outdir):
-    """run_ilc's ``checkpoint`` callback of a job: save the state every ``output.checkpoint_every``."""
-    fp, path, save_every = _fingerprint(cfg), Path(outdir) / ckpt.CHECKPOINT, cfg["output"]["checkpoint_every"]
-    writer = distributed.is_writer()
+class Checkpointer:
+    """run_ilc's ``checkpoint`` callback of a job (:func:`checkpointer`): the executors
+    ask :meth:`due` after each call and build the state only when it is due; calling
+    it saves the state (process 0 writes)."""
 
-    def checkpoint(s: dict) -> None:  # called in every process (the state is gathered); process 0 saves
-        if writer and save_every > 0 and int(s["next_k"]) % save_every == 0:
-            ckpt.save(path, s, fp)
-    return checkpoint
+    def __init__(self, path: Path, fp: str, every: int, interval: float, writer: bool, processes: int = 1):
+        self.path, self.fp, self.every, self.writer = path, fp, every, writer
+        # a multi-process run gathers the state in every process: they must agree, so
+        # there the iteration count alone decides
+        self.interval = interval if processes == 1 else 0.0
+        self.last = time.monotonic()  # the end of the last save (the job's start before the first)
+
+    def due(self, k: int) -> bool:
+        """A save after call ``k`` (the next iteration, or the calls of a streamed queue)."""
+        if self.every <= 0 or k % self.every:
+            return False
+        return time.monotonic() - self.last >= self.interval
+
+    def __call__(self, s: dict) -> None:  # called in every process (the state is gathered); process 0 saves
+        if self.writer and self.every > 0:
+            ckpt.save(self.path, s, self.fp)
+        self.last = time.monotonic()
+
+
+def checkpointer(cfg: dict, outdir) -> Checkpointer:
+    """run_ilc's ``checkpoint`` callback of a job: the state saved every
+    ``output.checkpoint_every`` iterations, at least ``output.checkpoint_interval``
+    seconds apart (docs/reliability.md: at most that much work and one call are lost)."""
+    out = cfg["output"]
+    if out["checkpoint_interval"] < 0:
+        raise ConfigError(f"output.checkpoint_interval: must be >= 0 [s], got {out['checkpoint_interval']!r}")
+    return Checkpointer(Path(outdir) / ckpt.CHECKPOINT, _fingerprint(cfg), out["checkpoint_every"],
+                        float(out["checkpoint_interval"]), distributed.is_writer(), distributed.process_count())
+
+
+def final_signals(cfg: dict, exp: Experiment) -> bool:
+    """Whether histories.npz holds each run's last u and q: ``output.final_signals``,
+    by default for batches of at most MAX_TRAJECTORY_RUNS runs."""
+    asked = cfg["output"]["final_signals"]
+    return exp.batch <= MAX_TRAJECTORY_RUNS if asked is None else bool(asked)
 
 
 def log_start(exp: Experiment) -> None:
@@ -160,7 +193,9 @@ def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = No
     rho = job_rho(cfg, exp) if rho is None else rho
     diverged = [b for b in range(exp.batch) if result.diverged[b]]
     summary = save_run(outdir, result, exp.gain_sets, rho=rho, config=cfg, reference=exp.kwargs["reference"],
-                       extra_arrays=exp.grid, extra_summary={"diverged_runs": diverged},
+                       extra_arrays=exp.grid,
+                       extra_summary={"diverged_runs": diverged, **({"lanes": result.lanes} if result.lanes else {})},
+                       signals=final_signals(cfg, exp),
                        extra_files=_extra_files(exp, out["figures"]))
     path = outdir / ckpt.CHECKPOINT
     if path.is_file():

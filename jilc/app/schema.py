@@ -200,6 +200,8 @@ class OutputConf:
     trajectory_every: int = 20  # keep every trial's positions every this many samples (Fig. 4); 0 = last only
     rho: bool = True  # compute rho of (2.4)
     checkpoint_every: int = 1  # save checkpoint.npz every this many iterations; 0 = never
+    checkpoint_interval: float = 60.0  # [s] at least this long between two saves (1 process); 0 = every due one
+    final_signals: Optional[bool] = None  # write each run's last u and q; null: for batches of at most 64 runs
 
 
 @dataclass

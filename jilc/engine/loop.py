@@ -9,6 +9,7 @@ u_0 = 0 or a checkpoint (:class:`jilc.engine.state.LoopState`), and assembles th
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
@@ -59,7 +60,9 @@ def run_ilc(robot: Robot, estimate: Robot, gains: Gains, algorithm, **options) -
         dict of plain values (``finished``, ``total``, ``worst_error``).
       checkpoint: optional ``callback(state)`` after every iteration, with ``state``
         a dict of NumPy arrays (:meth:`jilc.engine.state.LoopState.to_dict`); saving
-        it lets an interrupted run resume.
+        it lets an interrupted run resume. A callback with a ``due(k)`` method is
+        called only after the calls ``k`` for which it returns True (the state, u's
+        host copy included, is built only then).
       resume_from: such a state; the run continues at iteration ``next_k`` and
         ends with exactly the results of an uninterrupted run.
       devices: how many devices the batch axis is sharded over (or, in a run queue,
@@ -97,9 +100,13 @@ def run_ilc(robot: Robot, estimate: Robot, gains: Gains, algorithm, **options) -
       schedule: "lockstep" (one compiled program for the whole batch, its runs'
         iterations together) or "queue" (each run its own loop, a worker per device
         taking runs from a queue: :mod:`jilc.engine.executors.runqueue`; the results
-        are the same, to rounding); default :func:`jilc.engine.planner.schedule` (the
-        queue for a few runs per device on several CPU devices). A batch larger than
-        memory runs in sub-batches, in lockstep.
+        are the same, to rounding) or "stream" (a lockstep batch whose runs that
+        stopped leave their lanes to pending runs between iterations:
+        :mod:`jilc.engine.executors.streaming`; the results are the same, bit for
+        bit); default :func:`jilc.engine.planner.schedule` (the queue for a few runs
+        per device on several CPU devices) and :func:`jilc.engine.planner.streams`
+        (a stream from ``STREAM_BATCH`` runs). A batch larger than memory runs in
+        sub-batches, in lockstep.
 
     Returns:
       :class:`IlcResult`.
@@ -122,4 +129,8 @@ def _run(robot, estimate, gains, algorithm, options: RunOptions) -> IlcResult:
     state = LoopState.initial(*shape) if options.resume_from is None else LoopState.from_dict(
         options.resume_from, *shape)
     out = executor.run(batch, state, ctx)
-    return final_result(batch, out.state, out.u, out.q, ctx.traj_idx, start)
+    result = final_result(batch, out.state, out.u, out.q, ctx.traj_idx, start)
+    if out.usage is not None:
+        lanes = dict(out.usage._asdict(), utilisation=out.usage.utilisation, cut_share=out.usage.cut_share)
+        result = dataclasses.replace(result, lanes=lanes)
+    return result

@@ -19,7 +19,7 @@ from ..model.paper_signals import disturbance as paper_disturbance
 
 __all__ = ["RunOptions", "SCHEDULES", "with_options"]
 
-SCHEDULES = ("lockstep", "queue")  # the values of ``schedule`` besides None
+SCHEDULES = ("lockstep", "queue", "stream")  # the values of ``schedule`` besides None
 
 
 def _batch(default, doc: str):
@@ -63,7 +63,7 @@ class RunOptions:
     q_order: int = _batch(2, "the Q filter's Butterworth order, 1 or 2")
     memory_budget: int | str | None = _loop(None, "bytes (or '4G') the run may use; None: what is measured")
     pipeline: int | None = _loop(None, "trials per compiled call; None: the planner's choice")
-    schedule: str | None = _loop(None, "'lockstep' or 'queue'; None: the planner's choice")
+    schedule: str | None = _loop(None, "'lockstep', 'queue' or 'stream'; None: the planner's choice")
 
     @classmethod
     def of(cls, caller: str, options: dict) -> "RunOptions":

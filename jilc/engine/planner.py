@@ -7,7 +7,9 @@ order:
 1. the ``shards``: devices the batch axis is sharded over in lockstep
    (:func:`shards`: all of them from ``SHARD_BATCH`` runs, else one);
 2. the schedule: lockstep, or a run queue of ``workers`` threads (:func:`schedule`:
-   a few runs per device on several CPU devices);
+   a few runs per device on several CPU devices), and a lockstep batch's lanes
+   streamed (:func:`streams`: from ``STREAM_BATCH`` runs, the runs that stopped
+   leaving their lanes to pending runs);
 3. the trials per compiled call (:func:`pipeline_width`: ``PIPELINE_RUNS // B`` for
    small batches on one device);
 4. the sub-batches, when the batch does not fit in memory (:func:`subbatches`; every
@@ -28,13 +30,14 @@ import numpy as np
 
 from . import distributed
 from .batch import Batch, Static, check_positive_int
-from .executors import Executor, Lockstep, Pipelined, RunQueue, SubBatches
+from .executors import Executor, Lockstep, Pipelined, RunQueue, Streaming, SubBatches
 from .memory import Available, Plan, available, plan_batch, records_every_trial
 from .options import SCHEDULES, RunOptions
 from .state import trajectory_samples
-from .thresholds import PIPELINE_BATCH, PIPELINE_BYTES, PIPELINE_RUNS, QUEUE_RUNS, SHARD_BATCH
+from .thresholds import (PIPELINE_BATCH, PIPELINE_BYTES, PIPELINE_RUNS, QUEUE_RUNS, RECORD_GRID_BYTES,
+                         SHARD_BATCH, STREAM_BATCH, STREAM_LANES)
 
-__all__ = ["Machine", "plan", "shards", "queue_workers", "schedule", "pipeline_width", "row_bytes", "subbatches"]
+__all__ = ["Machine", "plan", "shards", "queue_workers", "schedule", "streams", "stream_lanes", "pipeline_width", "row_bytes", "subbatches"]
 
 
 class Machine(NamedTuple):
@@ -99,6 +102,37 @@ def schedule(asked, B: int, workers: int, *, multiprocess: bool, checkpoint: boo
     return asked
 
 
+def streams(asked, B: int, *, multiprocess: bool, traj: bool, pipeline, streamed: bool, split: bool) -> bool:
+    """Whether a batch that :func:`schedule` runs in "lockstep" streams its lanes
+    (:class:`~jilc.engine.executors.Streaming`): ``asked`` "stream", a ``streamed``
+    checkpoint to resume, or ``asked`` None for at least ``STREAM_BATCH`` runs in one
+    process, with no saved trajectories (``traj``), no pipeline asked for and no
+    sub-batches (``split``: the batch does not fit, or a sub-batch checkpoint)."""
+    if streamed and asked not in (None, "stream"):
+        raise ValueError(f"schedule: a streamed checkpoint (resume_from, its runs at different iterations) "
+                         f"resumes with schedule None or 'stream', got {asked!r}")
+    if asked == "stream" or streamed:
+        for bad, why in ((multiprocess, "runs in one process"), (traj, "saves no trajectories (save_trajectories=0)"),
+                         (pipeline not in (None, 1), f"runs one trial per call, got pipeline={pipeline!r}"),
+                         (split, "needs the batch in memory (no sub-batches)")):
+            if bad:
+                raise ValueError(f"schedule: 'stream' {why}")
+        return True
+    plain = not (multiprocess or traj or split) and pipeline in (None, 1)
+    return asked is None and plain and B >= STREAM_BATCH
+
+
+def stream_lanes(B: int, st: Static, devices: int) -> int:
+    """Lanes of a streamed batch of B runs: ``STREAM_LANES``, at most B and at most as
+    many as a recorded grid of positions of ``RECORD_GRID_BYTES`` holds (the stream
+    records every trial), rounded up to a multiple of ``devices``. One width only: a
+    smaller width at the tail is another compiled program, whose last bits differ
+    (executors/streaming.py)."""
+    grid_run = st.samples * st.n * np.dtype(st.dtype).itemsize
+    lanes = max(1, min(B, STREAM_LANES, RECORD_GRID_BYTES // grid_run))
+    return -(-lanes // devices) * devices
+
+
 def pipeline_width(B: int, devices: int, traj_every: int, checkpoint: bool = False, row_bytes: int = 0,
                    max_iterations: int | None = None) -> int:
     """Trials per compiled call by default: PIPELINE_RUNS // B for a batch of at most
@@ -157,7 +191,8 @@ def plan(batch: Batch, options: RunOptions, machine: Machine | None = None) -> E
 
     Returns:
       a :class:`~jilc.engine.executors.Lockstep`, :class:`~jilc.engine.executors.Pipelined`,
-      :class:`~jilc.engine.executors.RunQueue` or :class:`~jilc.engine.executors.SubBatches`.
+      :class:`~jilc.engine.executors.RunQueue`, :class:`~jilc.engine.executors.Streaming` or
+      :class:`~jilc.engine.executors.SubBatches`.
     """
     K = check_positive_int(options.max_iterations, "max_iterations")
     traj_every = options.traj_every
@@ -185,6 +220,11 @@ def plan(batch: Batch, options: RunOptions, machine: Machine | None = None) -> E
     split = subbatches(B, st.N, st.n, K, M, devices=used, checkpoint=checkpoint, resume_from=resume,
                        machine=machine)
     record = records_every_trial(B, st.N, st.n, M)  # the whole batch's choice, as the split counts it
+    streamed = resume is not None and "streamed" in resume
+    if how != "queue" and streams(options.schedule, B, multiprocess=multiprocess, traj=bool(traj_every),
+                                  pipeline=options.pipeline, streamed=streamed,
+                                  split=split.count > 1 or _resumed_at(resume) is not None):
+        return Streaming((stream_lanes(B, st, used),), used)
     if how == "queue" and split.count == 1:
         # every worker calls the one program on one device (compiled once)
         return RunQueue(workers, Lockstep(1, record, device=jax.local_devices()[0]))

@@ -48,6 +48,8 @@ class IlcResult:
       dt: the effective sample step T / N [s].
       substeps: RK4 steps per sample.
       wall_time: seconds spent in :func:`jilc.run_ilc`.
+      lanes: a streamed batch's lane usage (:class:`jilc.engine.executors.Usage` as a
+        dict, with its ``utilisation`` and ``cut_share``); None for other executors.
     """
 
     algorithm: tuple  # (B,) str
@@ -76,6 +78,7 @@ class IlcResult:
     dt: float  # effective sample step T / N
     substeps: int
     wall_time: float  # seconds spent in run_ilc
+    lanes: dict | None = None  # a streamed batch's lane usage (executors/streaming.py Usage, and its shares)
 
     @property
     def batch(self) -> int:

@@ -142,6 +142,24 @@ class LoopState(NamedTuple):
         self.diverged[:] |= div & self.active
         return self._replace(next_k=k + 1, active=self.active & ~goal & ~div)
 
+    def record_runs(self, runs: np.ndarray, ks: np.ndarray, stats, goal, st: Static, T: float) -> None:
+        """Enter one trial of each of ``runs`` (its iteration ``ks``), in place: the
+        streamed queue's :meth:`record`, every run at its own iteration. ``stats`` and
+        ``goal`` are host arrays of these runs only (batch axis last, as the trial's)."""
+        j_star, div = np.asarray(stats.j_star), np.asarray(stats.diverged)
+        cut = j_star <= st.N
+        self.stop_time[runs, ks] = np.where(cut, j_star * st.dt_eff, T)  # T_k
+        self.cut[runs, ks] = cut & ~div
+        self.stop_joint[runs, ks] = np.asarray(stats.stop_joint)
+        self.max_abs_error[runs, ks] = np.asarray(stats.max_abs_error).T
+        self.error_norm_max[runs, ks] = np.asarray(stats.error_norm_max)
+        self.excursion[runs, ks] = np.stack([np.asarray(x, np.float64) for x in (*stats.cylinder, *stats.box)],
+                                            axis=-1)
+        self.iterations[runs] = ks
+        self.converged[runs] |= goal
+        self.diverged[runs] |= div
+        self.active[runs] &= ~goal & ~div
+
 
 def final_result(batch: Batch, s: LoopState, u_final, q_last, traj_idx, start: float) -> IlcResult:
     """The :class:`IlcResult` of a batch from its final loop state.

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 __all__ = ["UNROLL_SUBSTEPS", "CHUNK", "SMALL_BATCH", "SMALL_CHUNK", "SLICE_BYTES", "PIPELINE_BATCH",
            "PIPELINE_RUNS", "PIPELINE_BYTES", "SHARD_BATCH", "QUEUE_RUNS", "HOIST_RUNS", "HOIST_BYTES",
-           "ALIAS_BYTES", "ALIAS_PAD_RUNS", "ALIAS_MIN_RUNS", "RECORD_GRID_BYTES"]
+           "ALIAS_BYTES", "ALIAS_PAD_RUNS", "ALIAS_MIN_RUNS", "RECORD_GRID_BYTES", "STREAM_BATCH",
+           "STREAM_LANES"]
 
 # --- a trial's compiled code (engine/trial.py, engine/batch.py) -----------------------
 UNROLL_SUBSTEPS = 2  # substeps written out (more: a fori_loop): speed against compile time; bench --substeps
@@ -36,3 +37,7 @@ ALIAS_MIN_RUNS = 1024  # smaller shares stay unpadded (no gain measured below); 
 
 # --- memory (engine/memory.py) --------------------------------------------------------
 RECORD_GRID_BYTES = 128 * 2 ** 20  # grids recorded every trial: device memory against a measuring rerun; test_subbatch.py
+
+# --- the streamed queue (executors/streaming.py, planner.schedule) --------------------
+STREAM_BATCH = 64  # batches streamed by default from this size: lanes refilled against refills' host work; test_streaming.py
+STREAM_LANES = 512  # lanes of a streamed batch: fewer idle at the tail against narrower kernels; bench grid

@@ -20,11 +20,14 @@ __all__ = ["SUMMARY", "histories", "save_run", "RunData", "load", "find_runs", "
 SUMMARY = "summary.json"  # written last: its presence marks a complete run directory
 
 
-def histories(result, gain_sets, *, reference: Callable = paper_desired, extra: dict | None = None) -> dict:
+def histories(result, gain_sets, *, reference: Callable = paper_desired, extra: dict | None = None,
+              signals: bool = True) -> dict:
     """The arrays of ``histories.npz`` (the schema :mod:`jilc.plots` reads).
 
     ``q_d`` is ``reference`` (the run's own desired trajectory, a function of time
-    returning (q_d, q'_d, q''_d)) on the sample grid ``t``.
+    returning (q_d, q'_d, q''_d)) on the sample grid ``t``. ``signals`` False leaves
+    out each run's last feed-forward ``u`` and positions ``q`` (B, N+1, n): a big
+    batch's bulk, which its figures do not read.
     """
     with jax.enable_x64(True):  # the reference in float64, like the run itself
         q_d = np.asarray(reference(result.t)[0], dtype=np.float64)
@@ -37,10 +40,11 @@ def histories(result, gain_sets, *, reference: Callable = paper_desired, extra: 
         eps=result.eps, mu=result.mu, disturbance_scale=result.disturbance_scale,
         q_min=result.q_min, q_max=result.q_max,
         T=np.asarray(result.t[-1]), t=result.t, q_d=q_d,
-        q=result.q, u=result.u,
         Kp=result.gains.Kp, Kv=result.gains.Kv, Lp=result.gains.Lp, Lv=result.gains.Lv,
         placement=np.asarray(result.placement), **result.excursion,
     )
+    if signals:
+        h["q"], h["u"] = result.q, result.u
     if result.traj is not None:
         h["traj"], h["traj_t"] = result.traj, result.traj_t
     h.update(extra or {})
@@ -49,7 +53,7 @@ def histories(result, gain_sets, *, reference: Callable = paper_desired, extra: 
 
 def save_run(outdir, result, gain_sets=None, *, rho: float, config: dict, reference: Callable = paper_desired,
              extra_arrays: dict | None = None, extra_summary: dict | None = None,
-             extra_files: Callable | None = None) -> dict:
+             extra_files: Callable | None = None, signals: bool = True) -> dict:
     """Write histories.npz, summary.csv and, last, summary.json (each atomically).
 
     Args:
@@ -63,6 +67,7 @@ def save_run(outdir, result, gain_sets=None, *, rho: float, config: dict, refere
       extra_summary: more entries for summary.json.
       extra_files: ``f(outdir, arrays, records)`` writing more files (grid.csv,
         figures) before summary.json, so that summary.json still comes last.
+      signals: write each run's last u and q (see :func:`histories`).
 
     Returns:
       The summary dict.
@@ -70,7 +75,7 @@ def save_run(outdir, result, gain_sets=None, *, rho: float, config: dict, refere
     outdir = Path(outdir)
     records = run_records(result, gain_sets)
     labels = [r["gain_set"] for r in records]
-    arrays = histories(result, labels, reference=reference, extra=extra_arrays)
+    arrays = histories(result, labels, reference=reference, extra=extra_arrays, signals=signals)
     summary = {"rho": float(rho), "config": config, "runs": records,
                "wall_time_s": float(result.wall_time), "dt": float(result.dt),
                "substeps": int(result.substeps)}

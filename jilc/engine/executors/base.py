@@ -25,7 +25,7 @@ from ..iteration import batched_iteration
 from ..parallel import DeviceLayout
 from ..state import LoopState, trajectory_samples
 
-__all__ = ["Context", "Outcome", "Executor", "OnDevices", "report", "save", "select_runs"]
+__all__ = ["Context", "Outcome", "Executor", "OnDevices", "report", "due", "save", "select_runs"]
 
 
 class Context(NamedTuple):
@@ -35,7 +35,7 @@ class Context(NamedTuple):
     traj_idx: np.ndarray | None  # (M,) sample indices of the saved trajectories; None: none saved
     T: float  # trial duration [s]
     progress: Callable | None  # callback(k, info) after every trial
-    checkpoint: Callable | None  # callback(state dict) after every call
+    checkpoint: Callable | None  # callback(state dict) after every call (where its ``due(k)``, if any, is true)
     start: float  # time.perf_counter() when the run began
 
     @classmethod
@@ -56,6 +56,7 @@ class Outcome(NamedTuple):
     state: LoopState  # the final loop state
     u: np.ndarray  # (B, N+1, n) the feed-forward of each run's last trial
     q: np.ndarray  # (B, N+1, n) the positions of each run's last trial
+    usage: object = None  # how the lanes were spent (:class:`~jilc.engine.executors.streaming.Usage`), if counted
 
 
 class Executor(Protocol):
@@ -134,9 +135,19 @@ def report(progress, state: LoopState, k: int) -> None:
                          worst_error=float(np.nanmax(state.error_norm_max[:, k]))))
 
 
-def save(checkpoint, state: LoopState, on: OnDevices, u) -> LoopState:
-    """Hand ``checkpoint`` (if any) the state with the host copy of u; returns that state."""
+def due(checkpoint, k: int) -> bool:
+    """Whether ``checkpoint`` (if any) takes the state after call ``k``: its ``due(k)``
+    where it has one (the state, u's host copy first, is built only then), else always."""
     if checkpoint is None:
+        return False
+    ask = getattr(checkpoint, "due", None)
+    return True if ask is None else bool(ask(k))
+
+
+def save(checkpoint, state: LoopState, on: OnDevices, u) -> LoopState:
+    """Hand ``checkpoint`` (if any, and :func:`due` at ``state.next_k``) the state with
+    the host copy of u; returns that state."""
+    if not due(checkpoint, state.next_k):
         return state
     state = state._replace(u=on.host_u(u))
     checkpoint(state.to_dict())

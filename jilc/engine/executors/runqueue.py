@@ -92,7 +92,7 @@ class RunQueue:
 
         def one_run(b: int) -> None:
             part, u_final, q_last = self.inner.run(select_runs(batch, [b]), state.runs([b]),
-                                                   ctx._replace(progress=after_trial(b), checkpoint=None))
+                                                   ctx._replace(progress=after_trial(b), checkpoint=None))[:3]
             state.put_runs(part._replace(u=None), [b], 1)
             u_all[b], q_all[b] = u_final[0], q_last[0]
 

@@ -83,9 +83,11 @@ class SubBatches:
                 whole = whole._replace(next_k=int(saved["next_k"]))
                 ctx.checkpoint({**whole.to_dict(), "subbatch_start": np.asarray(a), "subbatch_size": np.asarray(b)})
 
+            if ctx.checkpoint is not None and hasattr(ctx.checkpoint, "due"):
+                sub_checkpoint.due = ctx.checkpoint.due
             sub_ctx = ctx._replace(progress=None if ctx.progress is None else sub_progress,
                                    checkpoint=None if ctx.checkpoint is None else sub_checkpoint)
-            part, u_final, q_last = self.inner.run(select_runs(batch, idx), part, sub_ctx)
+            part, u_final, q_last = self.inner.run(select_runs(batch, idx), part, sub_ctx)[:3]
             whole.put_runs(part._replace(u=None), rows, real)
             if whole.u is not None:
                 whole.u[:, rows] = u_final[:real].transpose(1, 0, 2)

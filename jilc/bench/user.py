@@ -1,0 +1,115 @@
+"""``python -m jilc.bench.user``: the jobs users run, end to end, each from one command.
+
+Beside the lane rates of ``python -m jilc.bench``, these rows time what a user waits
+for, in a fresh subprocess each (compile, writing and start-up included), with its
+peak RSS (``wait4``):
+
+* ``grid``: ``python -m jilc grid=kp_lp output.figures=false`` (2048 runs): wall
+  seconds, the engine call's seconds (``summary.json``), the lane usage of a streamed
+  batch (``summary.json``'s ``lanes``: the share of lane-trials that were trials of a
+  run, and of the runs' samples spent after their trial was cut), the bytes written;
+* ``calibration``: ``python -m jilc.calibrate calibration.samples=340
+  calibration.refine_best=0 calibration.fine_dt=0``: variants per second
+  (``calibration.json``'s ``variants_per_s``, the search's own clock) and per wall
+  second;
+* ``sweep``: ``python -m jilc -m +sweeps=gain_grid`` with the basic launcher and with
+  ``hydra/launcher=batched``: the wall seconds of each and their ratio.
+
+    python -m jilc.bench.user --json               # every row
+    python -m jilc.bench.user --rows grid --json   # one
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROWS = ("grid", "calibration", "sweep")
+GRID = ["grid=kp_lp", "output.figures=false", "output.progress=false"]
+CALIBRATION = ["calibration.samples=340", "calibration.refine_best=0", "calibration.fine_dt=0"]
+SWEEP = ["-m", "+sweeps=gain_grid", "output.figures=false", "output.progress=false"]
+
+
+def _load() -> list:
+    """The 1-, 5- and 15-minute load averages (the machine may be shared)."""
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def timed(argv: list, cwd: Path) -> dict:
+    """Run ``python argv`` in ``cwd``: its wall seconds, peak RSS [MiB] (``wait4``) and
+    load averages before and after; raises with its stderr's tail if it fails."""
+    load = _load()
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, *argv], cwd=cwd, stdout=out, stderr=err, text=True)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0), err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    if proc.returncode:
+        raise RuntimeError(f"{' '.join(argv)}: exit status {proc.returncode}\n{stderr[-3000:]}")
+    return dict(command=" ".join(["python", *argv]), wall_s=wall, peak_rss_mb=usage.ru_maxrss / 1024.0,
+                load_before=load, load_after=_load(), stdout_tail=stdout[-400:])
+
+
+def _bytes(root: Path) -> int:
+    return sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+
+
+def grid_row(work: Path) -> dict:
+    out = work / "grid"
+    row = timed(["-m", "jilc", *GRID, f"hydra.run.dir={out}"], work)
+    summary = json.loads((out / "summary.json").read_text())
+    lanes = summary.get("lanes") or {}
+    return dict(row=row_name("grid"), **row, engine_s=summary["wall_time_s"], runs=len(summary["runs"]),
+                utilisation=lanes.get("utilisation"), cut_share=lanes.get("cut_share"), lanes=lanes,
+                histories_mb=(out / "histories.npz").stat().st_size / 2 ** 20, output_mb=_bytes(out) / 2 ** 20)
+
+
+def calibration_row(work: Path) -> dict:
+    out = work / "calibration"
+    row = timed(["-m", "jilc.calibrate", *CALIBRATION, f"hydra.run.dir={out}"], work)
+    search = json.loads((out / "calibration.json").read_text())
+    return dict(row=row_name("calibration"), **row, variants=search["variants"], search_s=search["seconds"],
+                variants_per_s=search["variants_per_s"], variants_per_wall_s=search["variants"] / row["wall_s"])
+
+
+def sweep_row(work: Path) -> dict:
+    basic = timed(["-m", "jilc", *SWEEP, f"hydra.sweep.dir={work / 'basic'}"], work)
+    batched = timed(["-m", "jilc", *SWEEP, "hydra/launcher=batched", f"hydra.sweep.dir={work / 'batched'}"], work)
+    return dict(row=row_name("sweep"), basic=basic, batched=batched, basic_s=basic["wall_s"],
+                batched_s=batched["wall_s"], gain=basic["wall_s"] / batched["wall_s"])
+
+
+def row_name(name: str) -> str:
+    return f"user-{name}"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m jilc.bench.user", description=__doc__.splitlines()[0])
+    parser.add_argument("--rows", nargs="*", default=list(ROWS), choices=ROWS)
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    args = parser.parse_args(argv)
+    make = dict(grid=grid_row, calibration=calibration_row, sweep=sweep_row)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="jilc-bench-user-") as tmp:
+        for name in args.rows:
+            work = Path(tmp) / name
+            work.mkdir()
+            rows.append(make[name](work))
+            print(f"{name}: {json.dumps({k: v for k, v in rows[-1].items() if k != 'stdout_tail'})}",
+                  file=sys.stderr)
+    out = {"user": rows}
+    print(json.dumps(out) if args.json else json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
