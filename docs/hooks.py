@@ -18,6 +18,8 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
 
 * ``bench``: ``docs/results/bench.json``, the JSON line ``python -m jilc.bench ... --json``
   printed, and ``docs/results/bench.meta.json`` (the command, the commit, the machine);
+* ``user``: ``docs/results/bench_user.json``, the JSON of ``python -m jilc.bench.user --json``
+  before and after a change (``before``, ``after``) and its ``meta``;
 * ``tuning``: ``docs/tuning.json``, written by ``python -m jilc.tune grid=kp_lp``;
 * ``paper``: ``docs/results/paper/*.json``, the ``summary.json`` of main jobs;
 * ``calibration``: ``docs/results/calibration.json`` and ``calibration.csv.gz``, written by
@@ -413,7 +415,50 @@ def jobs_source() -> dict:
     return _read(RESULTS / "jobs.json")
 
 
-SOURCES = {"bench": bench_source, "tuning": tuning_source, "paper": paper_source,
+# --------------------------------------------------------------------------- the user-level bench
+
+USER_TARGETS = {"grid": "<= 35 s end to end", "calibration": ">= 12 variants/s", "utilisation": ">= 90 %",
+                "sweep": ">= 3× the basic launcher"}
+
+
+def user_rows(runs: list) -> dict:
+    """{row name without ``user-``: row} of one ``python -m jilc.bench.user --json`` output."""
+    return {r["row"].removeprefix("user-"): r for r in runs}
+
+
+def user_table(before: dict, after: dict) -> str:
+    """The user-level rows before and after, beside their targets (issue 32)."""
+    def cell(rows, key, fmt_):
+        value = None
+        if key == "grid" and "grid" in rows:
+            g = rows["grid"]
+            value = f"{g['wall_s']:.0f} s (engine {g['engine_s']:.0f} s, {g['output_mb']:,.0f} MB written, " \
+                    f"peak RSS {g['peak_rss_mb']:,.0f} MiB)"
+        elif key == "utilisation" and "grid" in rows:
+            u = rows["grid"].get("utilisation")
+            value = "lockstep (not counted)" if u is None else f"{100 * u:.1f} % (cut: {100 * rows['grid']['cut_share']:.1f} %)"
+        elif key == "calibration" and "calibration" in rows:
+            value = f"{rows['calibration']['variants_per_s']:.1f} variants/s"
+        elif key == "sweep" and "sweep" in rows:
+            w = rows["sweep"]
+            value = f"{w['gain']:.2f}× ({w['basic_s']:.0f} s against {w['batched_s']:.0f} s)"
+        return value or "not measured"
+    names = {"grid": "`python -m jilc grid=kp_lp output.figures=false`",
+             "utilisation": "the grid's lane-trials that were trials of a run",
+             "calibration": "`python -m jilc.calibrate calibration.samples=340 calibration.refine_best=0 "
+                            "calibration.fine_dt=0`",
+             "sweep": "`python -m jilc -m +sweeps=gain_grid`, basic launcher over `hydra/launcher=batched`"}
+    return table(["workload", "before", "after", "target"],
+                 [[names[k], cell(before, k, None), cell(after, k, None), USER_TARGETS[k]] for k in names])
+
+
+def user_source() -> dict:
+    out = _read(RESULTS / "bench_user.json")
+    before, after = user_rows(out["before"]["user"]), user_rows(out["after"]["user"])
+    return dict(json=out, meta=out["meta"], before=before, after=after, table=user_table(before, after))
+
+
+SOURCES = {"user": user_source, "bench": bench_source, "tuning": tuning_source, "paper": paper_source,
            "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source}
 
 
