@@ -317,12 +317,14 @@ def test_a_group_interrupted_mid_run_resumes_each_job_to_its_uninterrupted_resul
     from jilc.app.job import run_job
     from jilc.results import load
 
-    save = ckpt.save
+    save, saved = ckpt.save, []
 
     def save_then_stop(path, state, fp):
         save(path, state, fp)
         if int(state["next_k"]) == 2:
-            raise KeyboardInterrupt  # a kill after the save: what is on disk is the checkpoint
+            saved.append(path)
+            if len(saved) == 2:  # both jobs' shares saved: a kill now leaves what is on disk
+                raise KeyboardInterrupt
 
     monkeypatch.setattr(ckpt, "save", save_then_stop)
     basic, _, _ = sweeps["basic"]

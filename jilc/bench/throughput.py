@@ -19,6 +19,7 @@ the single run at ``--single-dt``. Every ``jax`` row gets ``ratio_numba`` and
 
     python -m jilc.bench                      # the default suite
     python -m jilc.bench --batch 1024 --dt 1e-3 --json
+    python -m jilc.bench --user grid calibration sweep --json   # with the user-level rows (jilc.bench.user)
 """
 
 from __future__ import annotations
@@ -406,6 +407,9 @@ def main(argv=None) -> int:
                              "rows on several devices run one trial per call")
     parser.add_argument("--ur5-batch", type=int, nargs="*", default=[6],
                         help="batches of the +experiment=ur5_sines arm (n = 6; needs .[robots])")
+    parser.add_argument("--user", nargs="*", default=[], choices=["grid", "calibration", "sweep"],
+                        help="user-level rows (jilc.bench.user: the jobs end to end, each in a fresh process) "
+                             "added to the JSON as its 'user' list")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
     import jax
@@ -492,6 +496,10 @@ def main(argv=None) -> int:
     out = {"results": results, "paper_table_s": paper_s, "paper_table": tables, "peers": peers,
            "peak_rss_mb": _peak_rss_mb(), "forward_dynamics_1024_s": fd_s,
            "small_loop_bytes": small_loop_bytes()}
+    if args.user:
+        from .user import user_rows
+
+        out["user"] = user_rows(args.user)
     if args.json:
         print(json.dumps(out))
     else:

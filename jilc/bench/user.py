@@ -92,21 +92,26 @@ def row_name(name: str) -> str:
     return f"user-{name}"
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m jilc.bench.user", description=__doc__.splitlines()[0])
-    parser.add_argument("--rows", nargs="*", default=list(ROWS), choices=ROWS)
-    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-    args = parser.parse_args(argv)
+def user_rows(names) -> list:
+    """The rows ``names`` (of :data:`ROWS`), each run in a temporary directory."""
     make = dict(grid=grid_row, calibration=calibration_row, sweep=sweep_row)
     rows = []
     with tempfile.TemporaryDirectory(prefix="jilc-bench-user-") as tmp:
-        for name in args.rows:
+        for name in names:
             work = Path(tmp) / name
             work.mkdir()
             rows.append(make[name](work))
             print(f"{name}: {json.dumps({k: v for k, v in rows[-1].items() if k != 'stdout_tail'})}",
                   file=sys.stderr)
-    out = {"user": rows}
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m jilc.bench.user", description=__doc__.splitlines()[0])
+    parser.add_argument("--rows", nargs="*", default=list(ROWS), choices=ROWS)
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    args = parser.parse_args(argv)
+    out = {"user": user_rows(args.rows)}
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))
     return 0
 
