@@ -14,11 +14,12 @@ does not occupy the first width's lanes. Each width is one compiled program of
 
 A run's trials read nothing of the other lanes (every lane's arithmetic is its own;
 a stopped run is masked), so within one compiled program its results are those of
-lockstep's, bit for bit (tested on a mixed batch; on the 2048-run grid at 512 lanes,
-measured). XLA compiles each width apart, though, and a narrower program may round
-differently in the last bits; on the grid's unstable runs that grew into other
-iteration counts (25 of 2048 runs, at widths 128 and 32 against lockstep's 2048), so
-the planner streams through one width (:func:`jilc.engine.planner.stream_lanes`).
+lockstep's, bit for bit (tested on a mixed batch; measured equal on the 2048-run grid
+at dt = 1e-2 through 512 lanes). XLA compiles each width apart, though, and a
+narrower program may round differently in the last bits; on the grid's unstable runs
+that grew into other iteration counts (at dt = 1e-2, mu = 0.05, compacted to widths
+128, 32 and 8: 25 of 2048 runs), so the planner streams through one width
+(:func:`jilc.engine.planner.stream_lanes`).
 Each trial records its positions on device: a run's last trial's positions leave
 with its u, no measuring rerun.
 
