@@ -50,6 +50,8 @@ class IlcResult:
       wall_time: seconds spent in :func:`jilc.run_ilc`.
       saturated_time: (B, K) per trial, the time [s] some joint's command was beyond
         its torque limit (docs/robust.md); None without limits.
+      lanes: a streamed batch's lane usage (:class:`jilc.engine.executors.Usage` as a
+        dict, with its ``utilisation`` and ``cut_share``); None for other executors.
     """
 
     algorithm: tuple  # (B,) str
@@ -79,6 +81,7 @@ class IlcResult:
     substeps: int
     wall_time: float  # seconds spent in run_ilc
     saturated_time: np.ndarray | None = None  # (B, K) time [s] a command was beyond its limit
+    lanes: dict | None = None  # a streamed batch's lane usage (executors/streaming.py Usage, and its shares)
 
     @property
     def batch(self) -> int:
