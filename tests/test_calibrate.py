@@ -319,10 +319,10 @@ def _screen(V=40, seed=0):
 
 
 def test_the_ladder_figures_show_the_free_unknowns_only(tmp_path):
-    from jilc.plots.calibration import _free_columns, plot_counts, plot_ladder, plot_pairs
+    from jilc.plots.calibration import free_columns, plot_counts, plot_ladder, plot_pairs
 
     screens = {"fam": _screen()}
-    assert _free_columns(screens["fam"]) == ["mass_1", "co_margin"]  # fixed ones get no panel
+    assert free_columns(screens["fam"]) == ["mass_1", "co_margin"]  # fixed ones get no panel
     assert plot_counts(screens, tmp_path / "c.png", "fam").is_file()
     assert plot_pairs(screens, tmp_path / "p.png").is_file()
     fixed = dict(_screen(6), mass_1=[1.0] * 6, co_margin=[0.3] * 6)

@@ -20,9 +20,8 @@ estimate:
   mass_scale: [1.3, 0.8, 1.25, 0.85, 1.2, 0.9]
   com_scale: [1.05, 0.95, 1.05, 0.95, 1.05, 0.95]
   inertia_scale: null
-# eta_3 of (3.7), 0.5 (1 - cos 2t), on every joint, as an acceleration A(q) eta
-disturbance:
-  scale: 1.0
+# eta_3 of (3.7), 0.5 (1 - cos 2t), on every joint, as an acceleration A(q) eta (at its
+# amplitude, the default disturbance.scale)
 # The feedback (3.1) and the learning law (3.2) are premultiplied by Ahat(q), so gains are
 # per unit inertia: the paper's sets 1 and 2 on all six joints.
 gains:

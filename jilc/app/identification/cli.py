@@ -97,7 +97,9 @@ def run_identification(cfg: dict, outdir) -> dict:
     defaults = IdentifyConf()
     opts = {k: ident.get(k, getattr(defaults, k)) for k in ("trials", "repetitive", "friction", "noise", "acceleration_noise",
                                                            "seed", "preset")}
-    kwargs = dict(exp.kwargs)
+    # identify.seed draws the identification's noise; the arm's own draws (arm.seed) are
+    # not part of an identification job (its runs use the ideal arm's options only)
+    kwargs = {k: v for k, v in exp.kwargs.items() if k != "seed"}
     try:
         res = run_with_identification(exp.robot, exp.estimate, exp.gains, list(exp.algorithms),
                                       trials=opts["trials"], repetitive=opts["repetitive"], friction=opts["friction"], noise=opts["noise"],

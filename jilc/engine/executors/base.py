@@ -164,7 +164,7 @@ def save(checkpoint, state: LoopState, on: OnDevices, u) -> LoopState:
     return state
 
 
-def _take_runs(tree, idx):
+def take_runs(tree, idx):
     """The runs ``idx`` of every array leaf (batch axis last) of ``tree``, on the host."""
     return jax.tree_util.tree_map(lambda x: np.asarray(x)[..., idx], tree)
 
@@ -173,7 +173,7 @@ def select_runs(batch: Batch, idx) -> Batch:
     """The prepared batch of the runs ``idx`` (its Static, and so its program, unchanged)."""
     pick = lambda x: np.asarray(x)[idx]
     return dataclasses.replace(
-        batch, p=_take_runs(batch.p, idx), algorithms=tuple(batch.algorithms[i] for i in idx),
+        batch, p=take_runs(batch.p, idx), algorithms=tuple(batch.algorithms[i] for i in idx),
         gains=type(batch.gains)(*[pick(m) for m in batch.gains]), eps=pick(batch.eps), mu=pick(batch.mu),
         q_min=pick(batch.q_min), q_max=pick(batch.q_max), disturbance_scale=pick(batch.disturbance_scale),
         placements=tuple(batch.placements[i] for i in idx) if batch.placements else batch.placements)

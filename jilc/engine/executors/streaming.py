@@ -53,7 +53,7 @@ from ..batch import Batch, pad_samples
 from ..iteration import batched_iteration
 from ..parallel import DeviceLayout
 from ..state import LoopState
-from .base import Context, Outcome, _take_runs, due
+from .base import Context, Outcome, take_runs, due
 
 __all__ = ["Streaming", "Usage"]
 
@@ -244,7 +244,7 @@ class Streaming:
             u_grid = np.zeros((st.samples, new.width, n), u_keep.dtype)
             u_grid[:, :m] = u_keep
             new.put_grid(u_grid)
-            new.p = new.layout.put_tree(_take_runs(batch.p, np.maximum(new.run, new.run[0])))
+            new.p = new.layout.put_tree(take_runs(batch.p, np.maximum(new.run, new.run[0])))
             counts["compactions"] += 1
             return new
         free = np.flatnonzero(lanes.run < 0)
@@ -268,7 +268,7 @@ class Streaming:
             fresh[fill] = True
             lanes.u = _zero_lanes(lanes.u, lanes.layout.put(fresh, fill=False))
         first = lanes.run[lanes.run >= 0][0] if (lanes.run >= 0).any() else 0
-        lanes.p = lanes.layout.put_tree(_take_runs(batch.p, np.where(lanes.run >= 0, lanes.run, first)))
+        lanes.p = lanes.layout.put_tree(take_runs(batch.p, np.where(lanes.run >= 0, lanes.run, first)))
         return lanes
 
     def _saved(self, s: LoopState, lanes: _Lanes, u_all: np.ndarray, next_k: np.ndarray) -> dict:
