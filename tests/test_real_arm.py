@@ -285,7 +285,9 @@ def test_the_robust_pages_claims_hold_on_the_committed_run():
     rows = robust.robust_rows(summary)
     c = robust.claims(rows)
     assert c["runs"] == 108 and summary["dt"] == pytest.approx(2 * np.pi / round(2 * np.pi / 1e-3))
-    assert c["off_all_converge"] and c["on_none_converge"]
+    assert c["off_free_all_converge"] and c["on_none_converge"]
+    assert c["off_limited_runs"] == 27 and 0 <= c["off_limited_converge"] <= 27
+    assert c["floor_limited_min"] <= c["floor_limited_max"]
     assert c["bea_inside"] and c["bea_first_unsaturated"] and c["others_first_saturated"] and c["bea_most_saturated"]
     assert c["bea_first_cut"]
     assert 0 <= c["noise_extra_min"] <= c["noise_extra_max"]

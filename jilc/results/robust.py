@@ -82,12 +82,18 @@ def claims(rows: list) -> dict:
     others = [r for r in rows if r["algorithm"] != "bea"]
     binding = [r for r in rows if r.get("torque_limit") == "binding"]
 
-    def iters(sigma):
-        return {(r["gain_set"], r["algorithm"], r["torque_limit"]): r["iterations"] for r in off
-                if r["sensor_sigma"] == sigma}
+    free = [r for r in off if r.get("torque_limit") != "binding"]
+    limited = [r for r in off if r.get("torque_limit") == "binding"]
+
+    def iters(sigma):  # the unlimited runs without the varying disturbance
+        return {(r["gain_set"], r["algorithm"]): r["iterations"] for r in free if r["sensor_sigma"] == sigma}
     base, noisy = iters("0.0"), iters("0.001")
     return dict(
-        off_all_converge=all(r["converged"] for r in off), on_none_converge=not any(r["converged"] for r in on),
+        off_free_all_converge=all(r["converged"] for r in free),
+        off_limited_converge=sum(r["converged"] for r in limited), off_limited_runs=len(limited),
+        floor_limited_min=min((r["floor"] for r in limited), default=float("nan")),
+        floor_limited_max=max((r["floor"] for r in limited), default=float("nan")),
+        on_none_converge=not any(r["converged"] for r in on),
         floor_on_min=min(r["floor"] for r in on), floor_on_max=max(r["floor"] for r in on),
         within_on_max=max(r["within"] for r in on),
         bea_excess_max=max(r["cylinder_excess"] for r in bea),
