@@ -14,12 +14,12 @@ wall time) into the run directory. The MuJoCo plant has no disturbance. Exit sta
 from __future__ import annotations
 
 import json
-import logging
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from .cli import tool_task
 
 __all__ = ["run_mujoco", "main", "cli"]
 
@@ -89,21 +89,7 @@ def run_mujoco(cfg: dict, outdir) -> dict:
     return report
 
 
-def main(cfg) -> None:
-    """Hydra task function."""
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import OmegaConf
-
-    from .cli import EXIT_CONFIG
-    from .errors import ConfigError
-
-    logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
-    outdir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        run_mujoco(OmegaConf.to_container(cfg, resolve=True), outdir)
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(EXIT_CONFIG)
+main = tool_task(run_mujoco, lambda outdir: "rerun the same command to run it again")  # the Hydra task function
 
 
 def cli(argv=None) -> None:

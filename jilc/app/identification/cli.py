@@ -13,12 +13,11 @@ estimate=NAME`` runs). Exit status 2 and one line naming the key for a bad value
 from __future__ import annotations
 
 import json
-import logging
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
+from ..cli import tool_task
 from ..schema import SCHEMA, Config
 
 __all__ = ["IdentifyConf", "main", "cli", "preset_yaml"]
@@ -124,21 +123,7 @@ def run_identification(cfg: dict, outdir) -> dict:
     return report
 
 
-def main(cfg) -> None:
-    """Hydra task function."""
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import OmegaConf
-
-    from ..cli import EXIT_CONFIG
-    from ..errors import ConfigError
-
-    logging.getLogger("jax._src.xla_bridge").setLevel(logging.WARNING)
-    outdir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        run_identification(OmegaConf.to_container(cfg, resolve=True), outdir)
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(EXIT_CONFIG)
+main = tool_task(run_identification, lambda outdir: "rerun the same command to identify again")  # the Hydra task function
 
 
 def cli(argv=None) -> None:
