@@ -18,12 +18,7 @@ from jilc.engine.options import RunOptions
 from jilc.engine.state import LoopState, final_result
 from tests.distributed_worker import arrays
 
-ROBOT, ESTIMATE = jilc.paper_robot(), jilc.paper_estimate()
-SETS = [jilc.paper_gains(s) for s in ("set1", "set2", "set3")]
-GAINS = jilc.stack_gains([SETS[b % 3] for b in range(6)])
-ALGOS = ["ilc", "ilc", "bea", "bea", "co", "co"]
-KW = dict(dt=1e-2, max_iterations=9, mu=np.array([0.05, 0.1, 0.2, 0.1, 0.2, 0.3]),
-          eps=np.array([0.3, 0.3, 0.3, 0.12, 0.3, 0.12]))
+from tests.test_executors import ALGOS, ESTIMATE, GAINS, KW, ROBOT, SETS  # the mixed batch of the executors' tests
 
 
 def _prepared():
