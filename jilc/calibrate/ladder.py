@@ -30,7 +30,7 @@ from .score import GOAL_TOLERANCE, PAPER_SET1_FINAL, SCORED, Scores, disturbance
 from .space import Space, Variants, discrete
 
 __all__ = ["Climb", "climb_family", "screen_family", "screen_from_record", "final_variants", "rerank", "FINAL",
-           "with_fine_off", "choose_default", "meets_goal", "log_error_ratio"]
+           "with_fine_off", "with_fine_off_all", "choose_default", "meets_goal", "log_error_ratio"]
 
 
 class Climb(NamedTuple):
@@ -216,6 +216,21 @@ def with_fine_off(c: Climb, settings: Settings) -> tuple:
                               _take(c.fine, [0]), settings.fine_dt)
     seconds = dict(c.seconds, held_out=c.seconds.get("held_out", 0.0) + time.perf_counter() - t0)
     return c._replace(fine_off=fine_off, seconds=seconds), off
+
+
+def with_fine_off_all(climbs, settings: Settings) -> tuple:
+    """(``climbs`` with claim 7 of every family's best evaluated at ``fine_dt``, the bests'
+    scores there with the disturbance off): the bests' runs pooled in one engine call."""
+    t0 = time.perf_counter()
+    one = Variants.concat([final_variants(c.screen).take([int(c.fine_index[0])]) for c in climbs])
+    on = Scores(*[np.concatenate(x) for x in zip(*[_take(c.fine, [0]) for c in climbs])])
+    fine_off, off = _with_off(FINAL, dataclasses.replace(settings, batch_variants=len(climbs)), one, on,
+                              settings.fine_dt)
+    share = (time.perf_counter() - t0) / max(len(climbs), 1)
+    out = [c._replace(fine_off=_take(fine_off, [k]),
+                      seconds=dict(c.seconds, held_out=c.seconds.get("held_out", 0.0) + share))
+           for k, c in enumerate(climbs)]
+    return out, [_take(off, [k]) for k in range(len(climbs))]
 
 
 def meets_goal(s: Scores) -> np.ndarray:

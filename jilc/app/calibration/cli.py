@@ -31,6 +31,8 @@ def _calibrate(plain: dict, outdir) -> None:
         for key in ("rerank", "rerank_discrete"):
             if plain["ladder"][key] < 1:
                 raise ValueError(f"ladder.{key}: must be an integer >= 1, got {plain['ladder'][key]!r}")
+        if plain["ladder"]["claim7_at_fine"] not in ("all", "decisive"):
+            raise ValueError(f"ladder.claim7_at_fine: must be 'all' or 'decisive', got {plain['ladder']['claim7_at_fine']!r}")
         for key in ("screen", "screen_summary"):
             path = plain["ladder"].get(key)
             if path and not Path(path).is_file():

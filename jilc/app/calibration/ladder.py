@@ -24,7 +24,7 @@ import numpy as np
 
 from ...calibrate.families import family
 from ...calibrate.ladder import (Climb, choose_default, log_error_ratio, meets_goal, rerank, screen_family,
-                                screen_from_record, with_fine_off)
+                                screen_from_record, with_fine_off, with_fine_off_all)
 from ...calibrate.score import Scores, CLAIM_NAMES, PAPER_ITERATIONS, PAPER_RUNS, PAPER_SET1_FINAL, SCORED, within_goal
 from ...calibrate.space import Space
 from ...engine.batch import PLACEMENTS
@@ -236,8 +236,11 @@ def run_ladder(cfg: dict, outdir) -> dict:
                     done_seconds=done_seconds)
     climbs = [c._replace(seconds=dict(c.seconds, screen=s)) for (c, _), s in zip(ranked, screen_s)]
     offs_of = [(off, None) for _, off in ranked]
+    if lad.get("claim7_at_fine", "decisive") == "all":  # claim 7 at fine_dt for every family's best
+        climbs, offs = with_fine_off_all(climbs, settings)
+        offs_of = [(a, b) for (a, _), b in zip(offs_of, offs)]
     for k, c in enumerate(climbs):  # claim 7 at fine_dt where it can decide the goal
-        if meets_goal(c.fine_off._replace(claims=c.fine_off.claims | (np.arange(7) == 6)))[0]:
+        if offs_of[k][1] is None and meets_goal(c.fine_off._replace(claims=c.fine_off.claims | (np.arange(7) == 6)))[0]:
             climbs[k], off = with_fine_off(c, settings)
             offs_of[k] = (offs_of[k][0], off)
     k, reason = choose_default(climbs)

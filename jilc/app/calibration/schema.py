@@ -79,6 +79,7 @@ class LadderConf:
     screen_summary: Optional[str] = None  # the ladder file that recorded it (its provenance, screen time)
     done_seconds: Optional[float] = None  # resume=true: the fine seconds of finished calls whose file lacks them
     samples_per_free: int = 32  # a family's first stage draws min(samples, this x its free unknowns)
+    claim7_at_fine: str = "decisive"  # claim 7 at fine_dt: "all" families' bests (one call), "decisive" where it can decide the goal
     figure_family: Optional[str] = None  # the family of both figures (null: counts the last non-relaxed, pairs pairs_family)
 
 
