@@ -330,3 +330,49 @@ def test_the_ladder_figures_show_the_free_unknowns_only(tmp_path):
     best = dict(coarse=dict(distance=3), fine=dict(distance=4, claims={k: True for k in CLAIM_NAMES}))
     summary = dict(families=[dict(name="fam", free=2, best=best)])
     assert plot_ladder(summary, tmp_path / "l.png").is_file()
+
+
+@pytest.mark.slow
+def test_an_interrupted_ladder_rerank_resumes_from_its_partial_file(tmp_path, monkeypatch):
+    """The re-rank at fine_dt stopped after its first engine call resumes from
+    calibration_rerank_partial.npz: that call is not run again and the ladder's
+    records equal an uninterrupted climb's."""
+    from omegaconf import OmegaConf
+
+    from jilc.app.calibration import ladder as app_ladder
+    from jilc.app.calibration.schema import CalibrationConfig
+    from jilc.calibrate import ladder
+
+    cfg = OmegaConf.to_container(OmegaConf.merge(OmegaConf.structured(CalibrationConfig), {
+        "calibration": dict(dt=0.05, fine_dt=0.025, max_iterations=4, fine_batch_variants=1),
+        "ladder": dict(enabled=True, families=["one_link_mass"], rerank=1, rerank_discrete=2,
+                       claim7_at_fine="all", screen="docs/results/calibration_screen.json",
+                       screen_summary="docs/results/calibration.json"),
+        "progress": False, "figures": False}))
+    real, fine_calls = ladder.evaluate, []
+
+    def counted(*a, stop_at=None, **k):
+        if k.get("dt") == 0.025:
+            fine_calls.append(1)
+            if stop_at is not None and len(fine_calls) == stop_at:
+                raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.chdir(__import__("pathlib").Path(__file__).resolve().parents[1])
+    monkeypatch.setattr(ladder, "evaluate", counted)
+    fresh = app_ladder.run_ladder(cfg, tmp_path / "fresh")
+    total = len(fine_calls)  # 2 re-rank calls, then the disturbance-off call
+    assert total == 3 and fresh["resumed"] is None
+    fine_calls.clear()
+    monkeypatch.setattr(ladder, "evaluate", lambda *a, **k: counted(*a, stop_at=2, **k))
+    with pytest.raises(KeyboardInterrupt):
+        app_ladder.run_ladder(cfg, tmp_path / "cut")
+    partial = np.load(tmp_path / "cut" / app_ladder.PARTIAL)
+    assert int(partial["calls"]) == 1 and not (tmp_path / "cut" / "calibration_ladder.json").exists()
+    fine_calls.clear()
+    monkeypatch.setattr(ladder, "evaluate", counted)
+    resumed = app_ladder.run_ladder({**cfg, "resume": True}, tmp_path / "cut")
+    assert len(fine_calls) == total - 1  # the finished call is not run again
+    assert resumed["resumed"]["fine_calls"] == 1
+    for a, b in zip(fresh["families"], resumed["families"]):
+        assert a["reranked"] == b["reranked"] and a["best"] == b["best"], a["name"]
