@@ -306,19 +306,27 @@ def test_the_pages_reading_of_the_ladder(record):
         for r in f["reranked"]:
             near = np.abs(np.asarray(r["fine"]["iterations"]) - PAPER_ITERATIONS).max() <= 2
             assert not (near and all(list(r["fine"]["claims"].values())[:6])), f["name"]
-    assert default["name"] == "radius" and failed["radius"] == {5} and fine["radius"]["score"] == 14
+    assert default["name"] == "per_link_inertial" and failed["per_link_inertial"] == {5}
+    assert fine["per_link_inertial"]["score"] == 14 and default["free"] == 8
+    assert np.abs(np.asarray(fine["per_link_inertial"]["iterations"]) - PAPER_ITERATIONS).max() <= 2
+    # radius: the same score, distance and claims, BEA set 3 at 18 against 13; one more free unknown
+    assert failed["radius"] == {5} and (fine["radius"]["score"], fine["radius"]["distance"]) == (14, 9) == (
+        fine["per_link_inertial"]["score"], fine["per_link_inertial"]["distance"])
     off = np.asarray(fine["radius"]["iterations"]) - PAPER_ITERATIONS
     assert np.flatnonzero(np.abs(off) > 2).tolist() == [4] and fine["radius"]["iterations"][4] == 18
+    assert fams["radius"]["free"] == default["free"] + 1
     assert failed["per_link_mass"] == {5} and (fine["per_link_mass"]["distance"], fine["per_link_mass"]["score"]) == (11, 16)
-    assert fine["per_link_inertial"]["distance"] == 7 == min(f["distance"] for f in fine.values())
-    for n in ("one_link_mass", "per_link_inertial", "co_margin"):  # claim 4: BEA set 2 not above set 1
+    assert fine["co_margin"]["distance"] == 7 == min(f["distance"] for f in fine.values())
+    for n in ("one_link_mass", "co_margin"):  # claim 4: BEA set 2 not above set 1
         assert failed[n] == {4, 5} and fine[n]["iterations"][2] <= fine[n]["iterations"][0], n
     relaxed = fams["co_margin+amplitude"]
-    assert relaxed["relaxation"] and failed[relaxed["name"]] == {5}
+    assert relaxed["relaxation"] and failed[relaxed["name"]] == {5, 7}
     assert (fine[relaxed["name"]]["distance"], fine[relaxed["name"]]["score"]) == (8, 13)
-    assert failed["uniform_mass"] == {5, 6}
+    assert failed["uniform_mass"] == {5, 6, 7}
+    assert all(isinstance(v, bool) for f in fine.values() for v in f["claims"].values())  # claim 7 run for all
     plain = [f for f in fams.values() if not f["relaxation"]]  # the default: the lowest score at 1e-5
-    assert min(plain, key=lambda f: (f["best"]["fine"]["score"], f["best"]["fine"]["distance"]))["name"] == "radius"
+    assert min(plain, key=lambda f: (f["best"]["fine"]["score"], f["best"]["fine"]["distance"], f["free"]))["name"] \
+        == "per_link_inertial"
     best = default["best"]  # "Claim 7 holds at both steps: ... the same as with it"
     for step in ("coarse", "fine"):
         assert best[step]["iterations_disturbance_off"] == best[step]["iterations"], step

@@ -3,8 +3,9 @@
 ``python -m jilc.calibrate ladder.enabled=true`` (docs/calibration.md) calibrated
 nested model families, each keeping the paper's rho = 0.9282 and the disturbance
 (3.7) at its own amplitude, re-ranked each family's best at the paper's step 1e-5,
-and chose this variant: the best at 1e-5 of the family ``radius`` (per-link mass,
-COM and inertia factors and the link radius free; the CO margin at eps). Its record
+and chose this variant: the best at 1e-5 of the family ``per_link_inertial`` (per-link
+mass, COM and inertia factors free; the link radius and the CO margin at the first
+guess's). Its record
 (seed, search space, code commit, counts at both steps) is
 ``docs/results/calibration.json``; ``tests/test_paper.py`` checks these values
 against it. :data:`FIRST_GUESS` (uniform cylinders of radius 0.02, every estimate
@@ -20,10 +21,10 @@ from .robot import Robot, paper_estimate, paper_robot
 __all__ = ["CALIBRATED", "FIRST_GUESS", "calibrated_model"]
 
 CALIBRATED = dict(
-    radius=0.0415173,  # [m] link radius of the true arm (and of the estimate's geometry)
-    mass_scale=(0.981397, 0.782334, 0.72273),  # the estimate's link masses x these
-    com_scale=(1.1656, 0.866522, 0.79254),  # the estimate's centres of mass x these
-    inertia_scale=(0.973662, 0.736896, 0.846894),  # the estimate's inertias x these
+    radius=0.02,  # [m] link radius of the true arm (and of the estimate's geometry): the first guess's, not free in this family
+    mass_scale=(1.58683, 0.466801, 0.920391),  # the estimate's link masses x these
+    com_scale=(1.23728, 0.805823, 0.784553),  # the estimate's centres of mass x these
+    inertia_scale=(1.00024, 1.2726, 0.769987),  # the estimate's inertias x these
     co_margin=0.3,  # [rad] CO box Q_max = max_t |q_d| + margin (the first guess's eps: not free in this family)
     disturbance_placement="acceleration",  # eta of (3.7) as a joint acceleration (torque A(q) eta)
     disturbance_scale=1.0,  # (3.7)'s own amplitude

@@ -29,6 +29,7 @@ from ...calibrate.score import Scores, CLAIM_NAMES, PAPER_ITERATIONS, PAPER_RUNS
 from ...calibrate.space import Space
 from ...engine.batch import PLACEMENTS
 from ...results.atomic import atomic_write_text, staged_files
+from ..paths import without_own_searchpath
 from .job import FACTORS, space_and_settings
 
 __all__ = ["run_ladder", "UNKNOWN_COLUMNS", "variant_row"]
@@ -261,9 +262,11 @@ def run_ladder(cfg: dict, outdir) -> dict:
     reranked = sum(len(r["reranked"]) for r in records)
     rerank_s = sum(r["seconds"]["rerank"] for r in records)
     screen_total = sum(r["seconds"]["screen"] for r in records)
-    command = " ".join(["python -m jilc.calibrate", *sys.argv[1:]])
+    command = " ".join(["python -m jilc.calibrate", *without_own_searchpath(sys.argv[1:])])
     prov = dict(**origin, seed=settings.seed, command=command)
-    if prior is not None:  # the screen was recorded by an earlier run of the ladder
+    if prior is not None and "screen" in prior["provenance"]:  # that run read it too: the screen's own record
+        prov["screen"] = prior["provenance"]["screen"]
+    elif prior is not None:  # the screen was recorded by an earlier run of the ladder
         prov["screen"] = dict(prior["provenance"], wall_seconds=prior["wall_seconds"],
                               settings=prior["settings"], file=lad["screen"])
     summary = dict(
