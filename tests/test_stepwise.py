@@ -2,18 +2,19 @@
 
 jilc's own simulated arm runs in a separate process (a ``multiprocessing`` pipe, as a
 robot's controller would) and is driven one trial at a time through the step-wise
-API; its iteration counts, cut trials and stop samples equal run_ilc's exactly, and
-its u, error maxima and the measured positions to within 1e-12. Not to the last bit:
-the plant process compiles the closed loop as a program of its own and the
-step-wise update reads y'' as an input, and XLA fuses (and contracts products into
-FMAs) differently there than in the engine's trial, so already the positions a
-trial measures can differ in their last bits from run_ilc's recorded ones.
+API by a learner in another process, which also runs each configuration as a
+single run of run_ilc. Both processes start with ``jilc.stepwise.simulator.
+exact_flags`` (XLA without fused multiply-adds: the plant's program, the learner's
+update and the engine's trial then round every operation alike), and the
+iteration counts, cut trials, stop samples, the measured positions, the error
+maxima and u are equal to run_ilc's to the last bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import multiprocessing as mp
+import os
 import warnings
 
 import jax
@@ -22,11 +23,10 @@ import pytest
 
 import jilc
 from jilc import stepwise as sw
-from jilc.stepwise.simulator import serve
+from jilc.stepwise.simulator import SimulatedArm, exact_flags, serve
 
 DT, MU, MAX_IT = 1e-2, 0.05, 40
 SETS, ALGOS = ("set1", "set2", "set3"), ("bea", "co", "ilc")
-TOL = 1e-12  # u, error maxima, positions: the engine's fusion vs the plant's and the update's
 
 
 def _config():
@@ -37,78 +37,111 @@ def _config():
     return robot, estimate, kw, runs, arm, learner
 
 
-@pytest.fixture(scope="module")
-def both():
+def _specs():
     robot, estimate, kw, runs, arm, learner = _config()
-    gains = [jilc.paper_gains(s) for _, s in runs]
-    specs = [(dict(robot=robot, estimate=estimate, gains=g, **arm),
-              dict(estimate=estimate, gains=g, algorithm=a, **learner)) for (a, _), g in zip(runs, gains)]
-    ctx = mp.get_context("spawn")
-    parent, child = ctx.Pipe()
-    proc = ctx.Process(target=serve, args=(child, specs), daemon=True)
-    proc.start()
+    return [(dict(robot=robot, estimate=estimate, gains=jilc.paper_gains(s), **arm),
+             dict(estimate=estimate, gains=jilc.paper_gains(s), algorithm=a, **learner)) for a, s in runs]
+
+
+def _lab(conn, plant):
+    """The learner's process: every configuration as a single run of run_ilc and through
+    the step-wise API against the plant process on ``plant``; sends back plain arrays."""
+    robot, estimate, kw, runs, _, _ = _config()
     out = []
-    try:
-        L = sw.init(**specs[0][1])
-        parent.send(("trial", 0, L.u))  # the plant process starts (imports, compiles) while run_ilc runs
-        res = jilc.run_ilc(robot, estimate, jilc.stack_gains(gains), [a for a, _ in runs], dt=DT, mu=MU,
-                           max_iterations=MAX_IT, save_trajectories=1, **kw)
-        with jax.enable_x64(True):
-            ref = [np.asarray(x, dtype=np.float64) for x in jilc.desired(L.t)]
-        perfect = (L, sw.update(L, sw.Trial(t=L.t, q=ref[0], qd=ref[1], qdd=ref[2])))  # while the plant starts
-        for r, spec in enumerate(specs):
-            L = L if r == 0 else sw.init(**spec[1])
-            reports, u_last, measured = [], L.u, []
-            for k in range(MAX_IT):
-                if r or k:
-                    parent.send(("trial", r, L.u))
-                trial = parent.recv()
-                assert isinstance(trial, sw.Trial), trial
-                u_last = L.u
-                measured.append(trial.q)
-                L = sw.update(L, trial)
-                reports.append(L.last)
-                if L.converged or L.diverged:
-                    break
-                if r == 0 and k == 0:
-                    first = (sw.init(**spec[1]), trial)  # BEA, set1: u_0 = 0 and its trial
-            out.append((L, reports, L.u if (L.converged or L.diverged) else u_last, measured))
-    finally:
-        parent.send(("close",))
-        proc.join(30)
-    return res, out, first, perfect
+    for r, (_, learner_kw) in enumerate(_specs()):
+        L = sw.init(**learner_kw)
+        plant.send(("trial", r, L.u))  # the plant runs trial 0 while run_ilc runs
+        res = jilc.run_ilc(robot, estimate, learner_kw["gains"], runs[r][0], dt=DT, mu=MU, max_iterations=MAX_IT,
+                           save_trajectories=1, **kw)
+        reports, measured, u_last = [], [], L.u
+        for k in range(MAX_IT):
+            if k:
+                plant.send(("trial", r, L.u))
+            trial = plant.recv()
+            if not isinstance(trial, sw.Trial):
+                conn.send(("error", trial))
+                return
+            u_last = L.u
+            measured.append(trial.q)
+            L = sw.update(L, trial)
+            reports.append(L.last)
+            if L.converged or L.diverged:
+                break
+        ref = {f: np.asarray(getattr(res, f))[0] for f in ("trials", "converged", "cut", "stop_joint", "stop_time",
+                                                            "max_abs_error", "u", "traj")}
+        out.append(dict(ref=ref, k=L.k, converged=L.converged, reports=reports, measured=measured,
+                        u=L.u if (L.converged or L.diverged) else u_last, dt=res.dt, N=L.N))
+    conn.send(out)
 
 
 @pytest.fixture(scope="module")
-def first(both):
-    return both[2]
+def exact():
+    """The lab and the plant processes, both started without fused multiply-adds."""
+    ctx = mp.get_context("spawn")
+    lab_end, lab_child = ctx.Pipe()
+    plant_end, plant_child = ctx.Pipe()
+    old = os.environ.get("XLA_FLAGS")
+    os.environ["XLA_FLAGS"] = exact_flags(old or "")
+    try:
+        procs = [ctx.Process(target=serve, args=(plant_child, _specs()), daemon=True),
+                 ctx.Process(target=_lab, args=(lab_child, plant_end), daemon=True)]
+        for proc in procs:
+            proc.start()
+    finally:
+        if old is None:
+            os.environ.pop("XLA_FLAGS")
+        else:
+            os.environ["XLA_FLAGS"] = old
+    try:
+        if not lab_end.poll(600):
+            raise TimeoutError("the lab process sent nothing in 600 s")
+        out = lab_end.recv()
+    finally:
+        plant_end.send(("close",))
+        for proc in procs:
+            proc.join(30)
+    assert not (isinstance(out, tuple) and out[0] == "error"), out
+    return out
 
 
-def test_a_trial_on_the_reference_meets_the_goal_and_keeps_u(both):
-    L, nxt = both[3]
+@pytest.fixture(scope="module")
+def first():
+    """BEA on gain set 1: the learner at u_0 = 0 and its trial on jilc's arm (in this process)."""
+    spec = _specs()[0]
+    L = sw.init(**spec[1])
+    return L, SimulatedArm(**spec[0]).run(L.u, sw.monitor_function(L))
+
+
+def test_a_trial_on_the_reference_meets_the_goal_and_keeps_u(first):
+    L = first[0]
+    with jax.enable_x64(True):
+        ref = [np.asarray(x, dtype=np.float64) for x in jilc.desired(L.t)]
+    nxt = sw.update(L, sw.Trial(t=L.t, q=ref[0], qd=ref[1], qdd=ref[2]))
     assert nxt.converged and not nxt.diverged and nxt.k == 1
     assert not nxt.last.cut and nxt.last.j_star == L.N + 1 and nxt.last.stop_joint == -1
     assert np.max(nxt.last.max_abs_error) <= 1e-12  # the learner's reference is jilc.desired
     np.testing.assert_array_equal(nxt.u, L.u)
 
 
-def test_equal_to_run_ilc(both):
-    res, out = both[:2]
-    assert res.converged.all()  # the comparison covers converged runs of every rule and gain set
-    assert res.cut_trials[:6].sum() > 0  # and cut trials
-    traj = np.asarray(res.traj)  # (B, trials, N + 1, n) every trial's positions
-    for b, (L, reports, u, measured) in enumerate(out):
-        K = res.trials[b]
-        for k, q in enumerate(measured):  # the plant process's trials are the engine's
-            assert np.max(np.abs(q - traj[b, k, :len(q)])) <= TOL
-        assert L.k == K and L.converged
-        assert [r.cut for r in reports] == res.cut[b, :K].tolist()
-        assert [r.stop_joint for r in reports] == res.stop_joint[b, :K].tolist()
-        j_star = np.array([min(r.j_star, L.N) for r in reports])
-        np.testing.assert_array_equal(j_star * res.dt, res.stop_time[b, :K])
-        err = np.array([r.max_abs_error for r in reports])
-        assert np.max(np.abs(err - res.max_abs_error[b, :K])) <= TOL
-        assert np.max(np.abs(u - res.u[b])) <= TOL
+def test_equal_to_run_ilc(exact):
+    assert all(o["ref"]["converged"] for o in exact)  # the comparison covers converged runs of every rule and set
+    assert sum(o["ref"]["cut"].sum() for o in exact[:6]) > 0  # and cut trials
+    for o in exact:
+        ref, reports, K = o["ref"], o["reports"], int(o["ref"]["trials"])
+        for k, q in enumerate(o["measured"]):  # the plant process's trials are the engine's
+            np.testing.assert_array_equal(q, ref["traj"][k, :len(q)])
+        assert o["k"] == K and o["converged"]
+        assert [r.cut for r in reports] == ref["cut"][:K].tolist()
+        assert [r.stop_joint for r in reports] == ref["stop_joint"][:K].tolist()
+        j_star = np.array([min(r.j_star, o["N"]) for r in reports])  # the monitor's stop is the engine's cut
+        np.testing.assert_array_equal(j_star * o["dt"], ref["stop_time"][:K])
+        np.testing.assert_array_equal(np.array([r.max_abs_error for r in reports]), ref["max_abs_error"][:K])
+        np.testing.assert_array_equal(o["u"], ref["u"])
+
+
+def test_exact_flags_cap_the_isa_once():
+    assert exact_flags("") == "--xla_cpu_max_isa=AVX"
+    assert exact_flags("--a=1 --xla_cpu_max_isa=AVX2 --b") == "--a=1 --b --xla_cpu_max_isa=AVX"
 
 
 def test_monitor_per_sample_is_the_simulators_stop(first):

@@ -10,6 +10,16 @@ answers trial requests on a ``multiprocessing`` pipe, as a robot's controller wo
 the learner sends u_k, the plant sends back a trial. It is the plant side of the
 equality of the step-wise API with ``run_ilc`` (tests/test_stepwise.py), and a dry
 run in simulation before hardware (docs/your-robot.md).
+
+The plant's program, the learner's update and the engine's trial are three compiled
+programs that evaluate the same operations: equal to the last bit where each
+operation is rounded on its own. XLA's CPU backend contracts a product and a sum
+into one fused multiply-add (one rounding instead of two) wherever its fusions put
+them side by side, and these differ between programs; :func:`exact_flags` gives the
+``XLA_FLAGS`` that rule FMA instructions out (``--xla_cpu_max_isa=AVX``: x86-64
+without FMA3). The option is read when a process's CPU backend starts, so every
+process of the comparison (learner, plant, ``run_ilc``) sets it before its first
+JAX operation.
 """
 
 from __future__ import annotations
@@ -28,7 +38,18 @@ from ..engine.signals import signals, stage_signals
 from ..engine.thresholds import UNROLL_SUBSTEPS
 from .trials import Trial
 
-__all__ = ["SimulatedArm", "serve"]
+__all__ = ["SimulatedArm", "serve", "EXACT_XLA_FLAGS", "exact_flags"]
+
+# XLA's CPU target capped below FMA3: no fused multiply-add, every product rounded
+# (the arithmetic of a program then depends only on its operations, not its fusions)
+EXACT_XLA_FLAGS = "--xla_cpu_max_isa=AVX"
+
+
+def exact_flags(xla_flags: str = "") -> str:
+    """``xla_flags`` with :data:`EXACT_XLA_FLAGS` added (replacing any other
+    ``--xla_cpu_max_isa``): for the ``XLA_FLAGS`` of a process before it starts JAX."""
+    kept = [f for f in xla_flags.split() if not f.startswith("--xla_cpu_max_isa")]
+    return " ".join(kept + [EXACT_XLA_FLAGS])
 
 
 @functools.partial(jax.jit, static_argnums=0)
