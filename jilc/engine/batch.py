@@ -27,6 +27,7 @@ from .components import q_filter
 from .components.laws import (LAWS, GradientLaw, GradientParams, LawParams, ModelBasedLaw, ModelBasedParams,
                               NormOptimalLaw, NormOptimalParams, PDLaw, PDParams)
 from .components.plant import ACCELERATION, OUTPUT, PLACEMENTS, TORQUE, DisturbanceParams, Frozen, Plant, PlantParams
+from .components.plant import PLANTS
 from .components.registry import kinds_and_codes
 from .components.sensor import ExactSensor
 from .components import actuator as actuator_
@@ -263,6 +264,7 @@ def prepare(
     control_period=None,
     input_delay=0,
     velocity_cutoff=None,
+    plant=None,
 ) -> Batch:
     """Validate the arguments of :func:`run_ilc` and build the batch (see there)."""
     n, algos = _check_model(robot, estimate, algorithm, dtype)
@@ -322,13 +324,16 @@ def prepare(
                                               or real["timing"].digital or torque_limit is not None):
         raise ValueError("law: a trial-level law (gradient, norm_optimal) runs on the ideal arm only "
                          "(sensor='exact', no draws, no torque limit, continuous feedback)")
+    plant_kind = Plant(robot=Frozen(robot_fixed), placements=tuple(sorted({PLACEMENTS.index(x) for x in places})),
+                       closed_form=closed_form.mismatch(robot) is None
+                       and closed_form.mismatch(estimate, "estimate") is None)
+    if plant is not None:  # a plant kind of its own (components/plant.py: PLANTS; e.g. MJX)
+        plant_kind = PLANTS.resolve(plant).bind(plant_kind, closed_form.mismatch(estimate, "estimate") is None, n)
     st = Static(
         n=n, N=N, dt_eff=T / N, substeps=substeps, tie=True, dtype=dtype,
         chunk=min(SMALL_CHUNK if B <= SMALL_BATCH else CHUNK, N + 1),
         reference=reference, disturbance=disturbance,
-        plant=Plant(robot=Frozen(robot_fixed), placements=tuple(sorted({PLACEMENTS.index(x) for x in places})),
-                    closed_form=closed_form.mismatch(robot) is None
-                    and closed_form.mismatch(estimate, "estimate") is None),
+        plant=plant_kind,
         estimate=Frozen(estimate_fixed), shared_kinematics=_same_kinematics(robot, estimate, B),
         sensor=real["sensor"], feedback=ComputedTorque(diagonal=diagonal), stop_rules=rules,
         laws=laws, q_order=q_order, actuator=real["actuator"], variation=real["variation"],

@@ -32,8 +32,8 @@ from .components import actuator as actuator_
 from .components import plant as plant_
 from .components.plant import ACCELERATION, TORQUE
 from .components.sensor import measure, read
-from .integrate import rk4_stages
-from .signals import stage_signals
+from .integrate import RK4_NODES, rk4_scan, rk4_stages
+from .signals import signals, stage_signals
 from .thresholds import UNROLL_SUBSTEPS
 
 __all__ = ["Stage", "Models", "models", "stage", "rk4_substep", "advance"]
@@ -75,7 +75,13 @@ class Stage(NamedTuple):
 
 def _inertias(st, m: Models, q, qd, y, trig, trig_hat) -> tuple:
     """(A(q), Ahat(y), bias forces, friction): the plant's and the estimate's, from one
-    set of kinematics where robot and estimate share them."""
+    set of kinematics where robot and estimate share them. A plant that computes q''
+    itself (``st.plant.direct``) gives none of its own: (None, Ahat(y), None, None)."""
+    if st.plant.direct:
+        if st.plant.closed_form:  # the estimate's structure
+            return None, cf.mass_matrix_entries(cf.arm_terms(cf.constants(m.estimate), trig_hat[1], trig_hat[2])), \
+                None, None
+        return None, dyn.mass_matrix_entries(m.estimate, dyn.chain_kinematics(m.estimate, y, trig_hat)), None, None
     if st.plant.closed_form:  # the paper arm's structure (model/closed_form.py)
         A, bias, fric = plant_.forces(st.plant, m.robot, q, qd, trig)
         Ahat = cf.mass_matrix_entries(cf.arm_terms(cf.constants(m.estimate), trig_hat[1], trig_hat[2]))
@@ -139,6 +145,9 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
     if w is not None and w.torque is not None:  # the trial's noise torque, after the actuator
         torque = w.torque if torque is None else [torque[i] + w.torque[i] for i in range(n)]
     tau, saturated = actuator_.command(st.actuator, p.actuator, u_j, fb)  # u_k(t_j) + u_fb at the joints
+    if st.plant.direct:  # the plant's own q'' of (2.1) (e.g. MJX: components/mjx_plant.py)
+        return _direct(st, d, q, qd, tau, torque, Ahat if keep_Ahat else None, e, ed, qdd_d, eta, extra, ahead,
+                       fb, saturated, held, ydd_offset)
     if torque is None:
         rhs = [tau[i] - bias[i] - fric[i] for i in range(n)]  # (2.1)
     else:
@@ -165,6 +174,23 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
             (la.lower(A), rhs, Ahat_low, eta, extra, saturated, held))
         qdd, v_ahead = la.tie(accelerate(la.spd_solve(la.symmetric(A_low), rhs), eta)), None
     Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
+    ydd = qdd if ydd_offset is None else [qdd[i] + ydd_offset[i] for i in range(n)]
+    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead, fb, saturated, held)
+
+
+def _direct(st, d, q, qd, tau, torque, Ahat, e, ed, qdd_d, eta, extra, ahead, fb, saturated, held,
+            ydd_offset) -> Stage:
+    """:func:`stage`'s end for a plant that computes q'' itself: the torque disturbance
+    added to the joint torque, the acceleration one to its q'' (no tie: the plant's
+    program is its own)."""
+    n = st.n
+    if torque is not None:
+        tau = [tau[i] + torque[i] for i in range(n)]
+    qdd = st.plant.accelerations(q, qd, tau)
+    acceleration = plant_.placed(st.plant, d, ACCELERATION, eta)
+    if acceleration is not None:
+        qdd = [qdd[i] + acceleration[i] for i in range(n)]
+    v_ahead = None if ahead is None else [qd[i] + ahead * qdd[i] for i in range(n)]
     ydd = qdd if ydd_offset is None else [qdd[i] + ydd_offset[i] for i in range(n)]
     return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead, fb, saturated, held)
 
@@ -199,7 +225,10 @@ def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None, fb=None
     ``sig[m]`` are the signals at t_j + m h / 2 for the substeps written out: all of
     them up to UNROLL_SUBSTEPS substeps, else the first; the others run in a
     ``fori_loop`` (compile time independent of their number) with their own signals.
+    A plant that computes q'' itself (``st.plant.direct``) takes :func:`_advance_scanned`.
     """
+    if st.plant.direct:
+        return _advance_scanned(st, p, m, u_j, q, qd, t, w=w, fb=fb)
     if st.substeps <= UNROLL_SUBSTEPS:
         for s in range(st.substeps):
             q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, *((qdd, qd2) if s == 0 else (None, None)),
@@ -214,4 +243,21 @@ def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None, fb=None
         return tuple(q_s), tuple(qd_s)
 
     q, qd = jax.lax.fori_loop(1, st.substeps, substep, (tuple(q), tuple(qd)))
+    return list(q), list(qd)
+
+
+def _advance_scanned(st, p, m: Models, u_j, q, qd, t, w=None, fb=None):
+    """:func:`advance` for a plant that computes q'' itself: the substeps' RK4 stages in
+    one ``lax.scan`` (:func:`jilc.engine.integrate.rk4_scan`), so that the plant's
+    program (MJX's forward dynamics, large) is traced and compiled once, not once per
+    stage; each stage's signals at its own time."""
+    h = st.dt_eff / st.substeps
+    nodes = jnp.asarray(RK4_NODES, st.dtype)
+
+    def field(r, y, aux):
+        t_r = t + ((r // 4).astype(st.dtype) + nodes[r % 4]) * h
+        out = stage(st, p, m, u_j, signals(st, t_r), list(y[0]), list(y[1]), w=w, fb_fixed=fb)
+        return (y[1], tuple(out.qdd)), aux
+
+    (q, qd), _ = rk4_scan(field, (tuple(q), tuple(qd)), h, st.substeps)
     return list(q), list(qd)

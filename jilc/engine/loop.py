@@ -111,6 +111,11 @@ def run_ilc(robot: Robot, estimate: Robot, gains: Gains, algorithm, **options) -
       control_period, input_delay, velocity_cutoff: a digital controller: (3.1)
         every control_period seconds (a multiple of dt_eff), held, applied
         input_delay control samples late; an encoder's velocity low-pass [Hz].
+      plant: the true robot's dynamics: None (default) the rigid-body model of
+        ``robot``; or a plant kind, or its name in
+        :data:`jilc.engine.components.plant.PLANTS`, that computes q'' itself
+        (:class:`jilc.engine.components.mjx_plant.MjxPlant`: MuJoCo's forward dynamics
+        in MJX at every RK4 stage; docs/your-robot.md). ``robot`` then gives only n.
       memory_budget: bytes (or "4G") the run may use, instead of what is measured
         (default ``$JILC_MEMORY_BUDGET``, else the free memory; see
         :mod:`jilc.engine.memory`). A batch that does not fit runs as a sequence of

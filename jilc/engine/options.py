@@ -84,6 +84,8 @@ class RunOptions:
     control_period: float | None = _batch(None, "a digital controller's period [s], a multiple of dt; None: continuous (3.1)")
     input_delay: int | np.ndarray = _batch(0, "the digital controller's input delay [control samples], int or (B,)")
     velocity_cutoff: float | np.ndarray | None = _batch(None, "the encoder velocity estimate's low-pass [Hz]; None: none")
+    # --- a plant of its own (docs/your-robot.md) ---
+    plant: object | None = _batch(None, "the true robot's dynamics: None (robot's), a PLANTS name or kind (MjxPlant)")
     memory_budget: int | str | None = _loop(None, "bytes (or '4G') the run may use; None: what is measured")
     pipeline: int | None = _loop(None, "trials per compiled call; None: the planner's choice")
     schedule: str | None = _loop(None, "'lockstep', 'queue' or 'stream'; None: the planner's choice")

@@ -7,6 +7,12 @@ batch; its per-run parameters are the robot's fields that differ between runs
 (docs/model.md#2-assumptions-where-the-paper-is-silent). A torque disturbance is
 added to the command; an acceleration one is the torque A(q) eta, so q'' gains eta
 itself; an output one is the sensor's (:mod:`.sensor`).
+
+The rigid-body plant gives the closed loop A(q), the bias forces and friction, and
+the closed loop solves (2.1) for q''. A plant kind with ``direct = True`` computes
+q'' itself from (q, q', the joint torque) (:meth:`Plant.accelerations`; MJX's
+forward dynamics, :mod:`.mjx_plant`); :data:`PLANTS` names such kinds, and
+``run_ilc(plant=...)`` takes a name or a kind.
 """
 
 from __future__ import annotations
@@ -21,9 +27,10 @@ import numpy as np
 from ...model import closed_form as cf
 from ...model import dynamics as dyn
 from ...model.robot import Robot
+from .registry import Registry
 
 __all__ = ["PLACEMENTS", "TORQUE", "ACCELERATION", "OUTPUT", "Frozen", "Plant", "DisturbanceParams",
-           "PlantParams", "placed", "scaled_disturbance", "forces"]
+           "PlantParams", "placed", "scaled_disturbance", "forces", "PLANTS", "register_plant"]
 
 # Where the disturbance eta (3.7) enters: a joint torque added to u, an acceleration
 # (the torque A(q) eta), or an offset of the measured output (y = q + eta).
@@ -56,6 +63,17 @@ class Plant:
     robot: Frozen
     placements: tuple = (TORQUE,)  # the disturbance placements present in the batch (codes)
     closed_form: bool = False  # robot and estimate have the paper arm's structure (model/closed_form.py)
+
+    direct = False  # q'' from accelerations() (not a field: the rigid-body plant solves (2.1) in the closed loop)
+
+    def bind(self, base: "Plant", estimate_closed_form: bool, n: int) -> "Plant":
+        """This kind for a batch whose rigid-body plant would be ``base`` (its robot and
+        placements); ``estimate_closed_form``: the estimate has the paper arm's structure."""
+        return base
+
+    def accelerations(self, q, qd, tau) -> list:
+        """q'' (n x (B,)) under the joint torque ``tau`` (n x (B,)), for a ``direct`` kind."""
+        raise NotImplementedError
 
 
 class DisturbanceParams(NamedTuple):
@@ -101,3 +119,8 @@ def forces(plant: Plant, robot: Robot, q, qd, trig, chain=None) -> tuple:
         A = dyn.mass_matrix_entries(robot, chain)
         bias = dyn.rnea_entries(robot, chain, qd, None, gravity=True)
     return A, bias, dyn.friction_entries(robot, qd)
+
+
+# Named plant kinds for run_ilc(plant=...); None there is the rigid-body plant of ``robot``.
+PLANTS = Registry("plant", "plant")
+register_plant = PLANTS.register
