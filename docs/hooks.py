@@ -27,6 +27,7 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
   ladder.enabled=true`` (the parsimony ladder, docs/calibration.md);
 * ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``;
 * ``stepwise``: ``docs/results/mujoco_ur5.json``, written by ``python -m jilc.stepwise +experiment=mujoco_ur5``;
+* ``mjx``: ``docs/results/bench_mjx.json``, the JSON line of ``python -m jilc.bench --mjx ... --json``;
 * ``robust``: ``docs/results/robust.json``, the ``summary.json`` of ``python -m jilc +experiment=robust``.
 
 The same module adds ``notebooks/explore.ipynb`` (outside ``docs/``) to the site, where
@@ -420,6 +421,24 @@ def stepwise_source() -> dict:
                              "last trial's largest error [rad]", "seconds (the first run compiles)"], rows))
 
 
+MJX_LABEL = {"closed_form": "closed-form paper arm (`model/closed_form.py`)",
+             "generic_chain": "generic chain (`model/dynamics.py`)",
+             "mjx": "MJX plant (`components/mjx_plant.py`)"}
+
+
+def mjx_source() -> dict:
+    """``docs/results/bench_mjx.json``: the rows of ``python -m jilc.bench --mjx``, by plant,
+    as a table, with each row's ratio to the closed form's trial-steps/s."""
+    out = _read(RESULTS / "bench_mjx.json")
+    rows = {r["plant"]: r for r in out["rows"]}
+    base = rows["closed_form"]["trial_steps_per_s"]
+    cells = [[MJX_LABEL[k], r["batch"], r["samples"], sci(r["trial_steps_per_s"]), f"{r['s_per_trial']:.3f}",
+              f"{r['trial_steps_per_s'] / base:.3g}", f"{r['compile_s']:.0f}"] for k, r in rows.items()]
+    return dict(json=out, rows=rows, load=f"{out['load_before'][0]:.1f}",
+                table=table(["plant", "runs", "samples", "trial-steps/s", "s per trial", "of the closed form's",
+                             "compile [s]"], cells))
+
+
 # --------------------------------------------------------------------------- the hook
 
 def jobs_source() -> dict:
@@ -484,7 +503,7 @@ def robust_source() -> dict:
 
 SOURCES = {"user": user_source, "bench": bench_source, "tuning": tuning_source, "paper": paper_source,
            "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source,
-           "stepwise": stepwise_source,
+           "stepwise": stepwise_source, "mjx": mjx_source,
            "robust": robust_source}
 
 

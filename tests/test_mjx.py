@@ -11,6 +11,8 @@ on a short horizon: positions, error maxima and u equal the closed-form plant's 
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ pytest.importorskip("mujoco")
 pytest.importorskip("mujoco.mjx")
 
 import jilc  # noqa: E402
+from jilc.bench.mjx_plant import ROWS  # noqa: E402
 from jilc.engine.components.mjx_plant import MjxPlant  # noqa: E402
 from jilc.engine.components.plant import PLANTS  # noqa: E402
 from jilc.model.urdf import example_robot_urdf  # noqa: E402
@@ -80,3 +83,13 @@ def test_the_plant_option_is_checked_before_any_run(arm):
         MjxPlant.of(robot)
     PLANTS.register(dataclasses.replace(plant, name="mjx_test_arm"), replace=True)  # a name for run_ilc(plant=)
     assert PLANTS.resolve("mjx_test_arm").model is plant.model
+
+
+def test_the_committed_bench_rows_are_the_three_plants_of_one_batch():
+    out = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_mjx.json").read_text())
+    assert out["command"].startswith("python -m jilc.bench --mjx") and "--json" in out["command"].split()
+    rows = out["rows"]
+    assert [r["plant"] for r in rows] == list(ROWS)
+    assert len({(r["batch"], r["dt"], r["samples"], r["n"]) for r in rows}) == 1  # the same batch on each plant
+    for r in rows:
+        assert r["trial_steps_per_s"] == pytest.approx(r["batch"] * r["samples"] / r["s_per_trial"])
