@@ -1,6 +1,7 @@
 """The components a trial is composed of, one concern each (docs/components.md).
 
-* plant (:mod:`.plant`): the true robot's dynamics and where the disturbance enters;
+* plant (:mod:`.plant`): the true robot's dynamics and where the disturbance enters (an MJX
+  model's: :mod:`.mjx_plant`);
 * sensor (:mod:`.sensor`): what the controller, the stop rules and the law see;
 * feedback (:mod:`.feedback`): the controller (3.1);
 * stop rules (:mod:`.stop_rules`): when a trial stops (none, BEA, CO, and registered ones);
@@ -24,9 +25,12 @@ from .laws import PDParams as PDParams
 from .laws import GradientLaw as GradientLaw
 from .laws import NormOptimalLaw as NormOptimalLaw
 from .laws import register_law as register_law
+from .mjx_plant import MjxPlant as MjxPlant
+from .plant import PLANTS as PLANTS
 from .plant import DisturbanceParams as DisturbanceParams
 from .plant import Plant as Plant
 from .plant import PlantParams as PlantParams
+from .plant import register_plant as register_plant
 from .registry import Registry as Registry
 from .registry import select as select
 from .sensor import ExactSensor as ExactSensor
