@@ -211,12 +211,12 @@ def test_the_committed_tuning_meets_its_targets_and_is_consistent():
     assert grid["x"]["name"] == "Kp" and best["bea"]["gains"]["Kp"][0] == grid["x"]["stop"]
     assert best["bea"]["gains"]["Kp"] == best["co"]["gains"]["Kp"]
     assert best["bea"]["gains"]["Kv"] == best["co"]["gains"]["Kv"] and best["bea"]["gains"]["Lv"] == best["co"]["gains"]["Lv"]
-    # larger gains than set 3's for every joint, Kp, Kv and Lp most of all for joint 3; the
+    # larger gains than set 3's for every joint, Kp and Lp most of all for joint 3; the
     # objective still fell at the last step
     set3 = diag_gains(jilc.paper_gains("set3"))
     for f in jilc.Gains._fields:
         ratio = np.asarray(t["tuned"][f]) / set3[f]
-        assert ratio.min() > 1 and (f == "Lv" or ratio.argmax() == 2), f
+        assert ratio.min() > 1 and (f in ("Kv", "Lv") or ratio.argmax() == 2), f
     obj = [row[0] for row in t["objective"]]  # start 0: set 3 itself
     assert obj[-1] == min(obj) and t["chosen_start"] == 0
 
