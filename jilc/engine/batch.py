@@ -318,10 +318,7 @@ def prepare(
                      savgol_window, savgol_order, derivative_cutoff, seed, eta_amplitude_sigma, noise_torque_sigma,
                      noise_torque_cutoff, initial_error_sigma)
     _timing_part(real, B, N, T / N, T, dtype, control_period, input_delay, velocity_cutoff)
-    if any(k.trial_level for k in laws) and (real["sensor"].noisy or real["variation"].any
-                                              or real["timing"].digital or torque_limit is not None):
-        raise ValueError("law: a trial-level law (gradient, norm_optimal) runs on the ideal arm only "
-                         "(sensor='exact', no draws, no torque limit, continuous feedback)")
+    _trial_level_arm(laws, real, torque_limit)
     st = Static(
         n=n, N=N, dt_eff=T / N, substeps=substeps, tie=True, dtype=dtype,
         chunk=min(SMALL_CHUNK if B <= SMALL_BATCH else CHUNK, N + 1),
@@ -475,6 +472,20 @@ def _q_part(q_cutoff, q_order, B: int, dt_eff: float, N: int, dtype: str) -> tup
     if N + 1 <= q_filter.edge(q_order):
         raise ValueError(f"q_cutoff: the Q filter needs more than {q_filter.edge(q_order)} samples, got N + 1 = {N + 1}")
     return int(q_order), q_filter.params(q_order, cut, dt_eff, dtype)
+
+
+def _trial_level_arm(kinds, real: dict, torque_limit) -> None:
+    """A trial-level law (gradient, norm_optimal) linearises the smooth trial, which models
+    the encoder's measured error but not these options (docs/laws.md#with-measurement-noise)."""
+    if not any(k.trial_level for k in kinds):
+        return
+    v = real["variation"]
+    for bad, key in ((v.amplitude, "eta_amplitude_sigma"), (v.torque, "noise_torque_sigma"),
+                     (v.initial, "initial_error_sigma"), (real["timing"].digital, "control_period"),
+                     (torque_limit is not None, "torque_limit")):
+        if bad:
+            raise ValueError(f"{key}: a trial-level law (gradient, norm_optimal) learns along the trial its "
+                             f"linearisation models, which has no {key} (only the encoder's noise is allowed)")
 
 
 def _trial_level_part(kinds, p: LawParams, B: int, n: int, beta, weight_q, weight_r, cg_tol, cg_maxiter,

@@ -66,6 +66,7 @@ class TrialStats(NamedTuple):
     cylinder: Excursion  # worst excursion outside the eps-hypercylinder
     box: Excursion  # worst excursion outside the CO box
     saturated: jax.Array | None = None  # (B,) int32 measured samples saturated (0 without limits)
+    cg_residual: jax.Array | None = None  # (B,) the norm-optimal update's CG relative residual (NaN: other laws)
 
 
 class Packing(NamedTuple):

@@ -3,7 +3,9 @@
 With a Q filter in the batch, the update is u_{k+1} = Q(u_k + step) on the whole
 grid after the trial (:mod:`jilc.engine.components.q_filter`). With a trial-level
 law (gradient, norm-optimal) in the batch, its step is added after the trial, from
-the trial linearised along u_k (:mod:`jilc.engine.linearised`), before the Q filter.
+the trial linearised along u_k (:mod:`jilc.engine.linearised`), before the Q filter;
+with an encoder it learns from the measured error. The norm-optimal runs' conjugate
+gradients' relative residual is the trial's ``cg_residual``.
 
 Every executor (:mod:`jilc.engine.executors`) calls :func:`batched_iteration` (one
 trial per call, on one device or sharded over a mesh) or
@@ -34,6 +36,7 @@ def _one_iteration(st: Static, p: Params, u, active, last, record, learn, q_base
     """:func:`batched_iteration` of the runs at hand (all of them, or one device's)."""
     draws = randomness.draw(st, p, trial) if st.draws else None
     p = randomness.with_amplitude(p, draws)  # this trial's amplitude of eta
+    y = None
     if learn and st.sensor.offline:  # the update from the trial's measured samples
         _, stats, y = make_trial(st)(p, u, active, True, False, None, draws)
         u_next = measured_update(st, p, models(st, p), u, y, stats.j_star, active)
@@ -41,8 +44,11 @@ def _one_iteration(st: Static, p: Params, u, active, last, record, learn, q_base
             if record else None
     else:
         u_next, stats, q_traj = make_trial(st)(p, u, active, record, learn, q_base, draws)
-        if learn and laws.trial_level(st.laws):  # u_k + beta J^T e, or the norm-optimal du (docs/laws.md)
-            u_next = laws.trial_update(st.laws, p.law, u_next, linearise(st, p, u, stats.j_star))
+    if learn and laws.trial_level(st.laws):  # u_k + beta J^T e, or the norm-optimal du (docs/laws.md)
+        u_next, residual = laws.trial_update(st.laws, p.law, u_next, linearise(st, p, u, stats.j_star, y),
+                                             info=True)
+        if laws.reports_residual(st.laws):  # the norm-optimal runs' CG relative residual, per trial
+            stats = stats._replace(cg_residual=residual)
     if learn and st.q_order:  # u_{k+1} = Q(u_k + step) on the whole grid (docs/laws.md)
         u_next = q_filter.apply(st.q_order, p.law.q, u_next, st.N)
     goal = reached_goal(st, p, stats, active)
@@ -90,6 +96,8 @@ def batched_iteration(st: Static, p: Params, u, active, last, record=False, lear
     # the outputs' shapes without tracing the trial twice: u_{k+1} and the positions
     # are shaped as u, the goal as ``active``, the statistics as those of sample 0
     stats = jax.eval_shape(lambda a: trial_stats(initial_carry(st, a)), active)
+    if learn and laws.reports_residual(st.laws):
+        stats = stats._replace(cg_residual=jax.ShapeDtypeStruct(active.shape, st.dtype))
     out = (u, stats, active, u if record else None)
     return jax.shard_map(lambda *a: one(*a[:4], q_base=a[4], trial=a[5]), mesh=mesh, in_specs=_runs_last(args),
                          out_specs=_runs_last(out), check_vma=False)(*args)

@@ -7,6 +7,10 @@ run cut at j* is read only on j < j*, where its trajectory is the engine trial's
 ``jax.linearize`` keeps the trial's linearisation once; J v is its forward product
 and J^T w its transpose (``jax.linear_transpose``, i.e. reverse mode): no N x N
 matrix is formed.
+
+With an encoder (docs/laws.md#with-measurement-noise) the error the laws learn from is
+the measured one, e = q_d - y on the trial's recorded samples; J is still that of the
+smooth trial along u_k, which draws no noise (the noise is not an input).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from .components.laws import Linearised
+from .signals import signals
 from .smooth import smooth_trial
 
 __all__ = ["output_map", "linearise"]
@@ -27,11 +32,16 @@ def output_map(st, p):
     return lambda u: tuple(-e for e in smooth_trial(st, p, u, _TAU).e)
 
 
-def linearise(st, p, u, j_star) -> Linearised:
-    """Trial k of u_k (n arrays (samples, B)) linearised along itself, the error masked to j < j* (B,)."""
+def linearise(st, p, u, j_star, y=None) -> Linearised:
+    """Trial k of u_k (n arrays (samples, B)) linearised along itself, the error masked to j < j* (B,);
+    ``y``: the trial's measured positions (n arrays (samples, B)), whose error q_d - y the laws
+    then learn from instead of the smooth trial's."""
     u = tuple(x[: st.N + 1] for x in u)
     y_minus_qd, jvp = jax.linearize(output_map(st, p), u)
     transpose = jax.linear_transpose(jvp, u)
     mask = jnp.arange(st.N + 1)[:, None] < j_star[None, :]
+    if y is not None:
+        q_d = signals(st, jnp.arange(st.N + 1, dtype=st.dtype) * st.dt_eff)[0]
+        y_minus_qd = tuple(yi[: st.N + 1] - qi[:, None] for yi, qi in zip(y, q_d))
     e = tuple(jnp.where(mask, -x, 0.0) for x in y_minus_qd)
     return Linearised(e=e, mask=mask, jvp=jvp, vjp=lambda w: transpose(tuple(w))[0])

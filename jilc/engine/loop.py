@@ -16,6 +16,7 @@ import jax
 
 from ..model.robot import Robot
 from .batch import prepare
+from .components.laws import reports_residual
 from .executors import Context
 from .gains import Gains
 from .options import RunOptions, with_options
@@ -155,6 +156,8 @@ def _run(robot, estimate, gains, algorithm, options: RunOptions) -> IlcResult:
         options.resume_from, *shape)
     if not st.actuator.limits:  # no time saturated to record (the result's saturated_time is None)
         state = state._replace(saturated=None)
+    if not reports_residual(st.laws):  # no norm-optimal run: no CG residual to record (result's cg_residual None)
+        state = state._replace(cg_residual=None)
     out = executor.run(batch, state, ctx)
     result = final_result(batch, out.state, out.u, out.q, ctx.traj_idx, start)
     if out.usage is not None:

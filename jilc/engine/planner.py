@@ -225,6 +225,7 @@ def plan(batch: Batch, options: RunOptions, machine: Machine | None = None) -> E
     if trial_level(st.laws):  # so does a trial-level law's step (gradient, norm-optimal)
         if options.pipeline not in (None, 1):
             raise ValueError(f"pipeline: a trial-level law (law) runs one trial per call, got pipeline={P}")
+        P = 1
     if st.draws or st.sensor.offline or st.timing.digital:  # the real arm (docs/robust.md): one trial per call
         if options.pipeline not in (None, 1):
             raise ValueError(f"pipeline: a batch with random draws or an encoder runs one trial per call, got pipeline={P}")

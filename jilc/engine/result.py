@@ -50,6 +50,9 @@ class IlcResult:
       wall_time: seconds spent in :func:`jilc.run_ilc`.
       saturated_time: (B, K) per trial, the time [s] some joint's command was beyond
         its torque limit (docs/robust.md); None without limits.
+      cg_residual: (B, K) per trial, the norm-optimal update's conjugate gradients'
+        relative residual (docs/laws.md), NaN for the runs of other laws; None without
+        a norm-optimal run.
       lanes: a streamed batch's lane usage (:class:`jilc.engine.executors.Usage` as a
         dict, with its ``utilisation`` and ``cut_share``); None for other executors.
     """
@@ -81,6 +84,7 @@ class IlcResult:
     substeps: int
     wall_time: float  # seconds spent in run_ilc
     saturated_time: np.ndarray | None = None  # (B, K) time [s] a command was beyond its limit
+    cg_residual: np.ndarray | None = None  # (B, K) the norm-optimal update's CG relative residual, NaN: other laws
     lanes: dict | None = None  # a streamed batch's lane usage (executors/streaming.py Usage, and its shares)
 
     @property

@@ -57,6 +57,7 @@ class LoopState(NamedTuple):
     q_last: np.ndarray | None = None  # (B, N+1, n) with saved trajectories
     traj: np.ndarray | None = None  # (B, K, M, n) with saved trajectories
     saturated: np.ndarray | None = None  # (B, K) time [s] some joint's command was beyond its limit
+    cg_residual: np.ndarray | None = None  # (B, K) the norm-optimal update's CG relative residual (docs/laws.md)
 
     @staticmethod
     def shapes(B: int, N: int, n: int, K: int, M: int = 0) -> dict:
@@ -81,6 +82,7 @@ class LoopState(NamedTuple):
             q_last=np.zeros((B, N + 1, n)) if M else None,
             traj=np.full((B, K, M, n), np.nan) if M else None,
             saturated=np.full((B, K), np.nan),
+            cg_residual=np.full((B, K), np.nan),
         )
 
     def to_dict(self) -> dict:
@@ -100,6 +102,8 @@ class LoopState(NamedTuple):
         # the time saturated (docs/robust.md): absent from a checkpoint written before it existed
         fields["saturated"] = (np.array(state["saturated"]) if np.shape(state.get("saturated")) == (B, K)
                                else np.full((B, K), np.nan))
+        fields["cg_residual"] = (np.array(state["cg_residual"]) if np.shape(state.get("cg_residual")) == (B, K)
+                                 else np.full((B, K), np.nan))
         return cls(**fields)
 
     def runs(self, idx) -> "LoopState":
@@ -144,6 +148,8 @@ class LoopState(NamedTuple):
             self.traj[idx, k] = q_k[idx][:, traj_idx]
         if self.saturated is not None:  # a batch with torque limits (engine/loop.py)
             self.saturated[idx, k] = np.asarray(stats.saturated, np.float64)[idx] * st.dt_eff
+        if self.cg_residual is not None and getattr(stats, "cg_residual", None) is not None:  # norm-optimal runs
+            self.cg_residual[idx, k] = np.asarray(stats.cg_residual, np.float64)[idx]
         self.iterations[idx] = k
         self.converged[:] |= goal
         self.diverged[:] |= div & self.active
@@ -196,4 +202,5 @@ def final_result(batch: Batch, s: LoopState, u_final, q_last, traj_idx, start: f
         disturbance_scale=batch.disturbance_scale, dt=st.dt_eff, substeps=st.substeps,
         wall_time=time.perf_counter() - start,
         saturated_time=None if s.saturated is None else s.saturated[:, :K_run],
+        cg_residual=None if s.cg_residual is None else s.cg_residual[:, :K_run],
     )

@@ -88,6 +88,9 @@ def run_records(result, gain_sets=None) -> list:
             # per trial, the time [s] some joint's command was beyond its limit (docs/robust.md)
             **({} if result.saturated_time is None else
                {"saturated_time": [_float(x) for x in result.saturated_time[b, :K]]}),
+            # per trial, the norm-optimal update's conjugate gradients' relative residual (docs/laws.md)
+            **({} if getattr(result, "cg_residual", None) is None else
+               {"cg_residual": [_float(x) for x in result.cg_residual[b, :K]]}),
             **{f"{region}_excursion": {
                 "excess": float(w["excess"][b]), "time": float(w["time"][b]),
                 "joint": int(w["joint"][b]) if w["joint"][b] >= 0 else None,

@@ -51,7 +51,7 @@ from .registry import Registry, select
 
 __all__ = ["ModelBasedParams", "PDParams", "GradientParams", "NormOptimalParams", "LawParams", "Linearised",
            "LearningLaw", "ModelBasedLaw", "PDLaw", "GradientLaw", "NormOptimalLaw", "LAWS", "register_law",
-           "needs_Ahat", "trial_level", "step", "update", "trial_update"]
+           "needs_Ahat", "trial_level", "reports_residual", "step", "update", "trial_update"]
 
 
 class ModelBasedParams(NamedTuple):
@@ -124,6 +124,11 @@ class LearningLaw:
     def trial_step(self, p: LawParams, lin: Linearised) -> tuple:
         """A trial-level law's u_{k+1} - u_k, n arrays (N + 1, B), 0 from j* on."""
         raise NotImplementedError
+
+    def trial_step_info(self, p: LawParams, lin: Linearised) -> tuple:
+        """(:meth:`trial_step`, what the step reached: (B,) or None). The norm-optimal
+        law's is its conjugate gradients' relative residual."""
+        return self.trial_step(p, lin), None
 
     def params(self, value, B: int, n: int, dtype: str):
         """This law's per-run parameters (``LawParams.custom[name]``) from
@@ -210,6 +215,9 @@ class NormOptimalLaw(LearningLaw):
         return _zeros(x)
 
     def trial_step(self, p: LawParams, lin: Linearised) -> tuple:
+        return self.trial_step_info(p, lin)[0]
+
+    def trial_step_info(self, p: LawParams, lin: Linearised) -> tuple:
         w_q, w_r = p.norm_optimal.weight_q, p.norm_optimal.weight_r
         masked = lambda v: tuple(jnp.where(lin.mask, vi, 0.0) for vi in v)  # noqa: E731
 
@@ -219,7 +227,8 @@ class NormOptimalLaw(LearningLaw):
             return masked(tuple(w_q * a + w_r * b for a, b in zip(lin.vjp(Jv), v)))
 
         rhs = masked(tuple(w_q * g for g in lin.vjp(lin.e)))
-        return masked(cg.solve(normal, rhs, self.cg_tol, self.cg_maxiter))
+        du, residual = cg.solve_info(normal, rhs, self.cg_tol, self.cg_maxiter)
+        return masked(du), residual
 
 
 LAWS = Registry("learning law", "law")
@@ -267,13 +276,24 @@ def _masked(u_j, step_j, learns) -> tuple:
     return tuple(jnp.where(learns, u_j[i] + step_j[i], u_j[i]) for i in range(len(u_j)))
 
 
-def trial_update(laws: tuple, p: LawParams, u_next, lin: Linearised) -> tuple:
+def trial_update(laws: tuple, p: LawParams, u_next, lin: Linearised, info: bool = False):
     """u_{k+1} of every run: the trial's, plus each trial-level law's step on its runs
-    (samples 0..N; the trial kept u_k there for them)."""
-    steps = [law.trial_step(p, lin) if law.trial_level else None for law in laws]
+    (samples 0..N; the trial kept u_k there for them). With ``info``: (u_{k+1}, (B,)
+    what each run's step reached, :meth:`LearningLaw.trial_step_info`; NaN for the
+    runs of a law that reports nothing)."""
+    both = [law.trial_step_info(p, lin) if law.trial_level else (None, None) for law in laws]
+    steps = [s for s, _ in both]
     N1 = lin.mask.shape[0]
     out = []
     for i, ui in enumerate(u_next):
         du = select(p.law, [None if s is None else s[i] for s in steps], default=lambda: jnp.zeros_like(lin.e[i]))
         out.append(jax.lax.dynamic_update_slice_in_dim(ui, ui[:N1] + du, 0, 0))
-    return tuple(out)
+    if not info:
+        return tuple(out)
+    nan = lambda: jnp.full(p.law.shape, jnp.nan, lin.e[0].dtype)  # noqa: E731
+    return tuple(out), select(p.law, [r for _, r in both], default=nan)
+
+
+def reports_residual(laws: tuple) -> bool:
+    """Whether some law of the batch reports what its step reached (the norm-optimal CG residual)."""
+    return any(isinstance(law, NormOptimalLaw) for law in laws)
