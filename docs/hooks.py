@@ -27,7 +27,9 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
   ladder.enabled=true`` (the parsimony ladder, docs/calibration.md);
 * ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``;
 * ``stepwise``: ``docs/results/mujoco_ur5.json``, written by ``python -m jilc.stepwise +experiment=mujoco_ur5``;
-* ``robust``: ``docs/results/robust.json``, the ``summary.json`` of ``python -m jilc +experiment=robust``.
+* ``robust``: ``docs/results/robust.json``, the ``summary.json`` of ``python -m jilc +experiment=robust``;
+* ``laws``: ``docs/results/laws.json``, ``python -m jilc.results.laws`` of the ``summary.json`` of
+  ``python -m jilc +experiment=laws``.
 
 The same module adds ``notebooks/explore.ipynb`` (outside ``docs/``) to the site, where
 mkdocs-jupyter renders it as a page.
@@ -482,10 +484,24 @@ def robust_source() -> dict:
             "tail": robust.TAIL, "factor": robust.FACTOR}
 
 
+def laws_source() -> dict:
+    """``docs/results/laws.json``: the record of ``python -m jilc +experiment=laws``
+    (docs/laws.md#the-comparison, ``jilc.results.laws``): its table and the certificates'
+    agreement with the runs."""
+    from jilc.results import laws
+
+    rec = _read(RESULTS / "laws.json")
+    res = [r["cg_residual"] for r in rec["runs"] if r["cg_residual"] is not None]
+    return {**rec, "table": laws.table(rec), "agreement": laws.agreement(rec), "count": len(rec["runs"]),
+            "converged": sum(r["converged"] for r in rec["runs"]),
+            "diverged": sum(r["diverged"] for r in rec["runs"]),
+            "cg_residual_max": max(res) if res else float("nan")}
+
+
 SOURCES = {"user": user_source, "bench": bench_source, "tuning": tuning_source, "paper": paper_source,
            "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source,
            "stepwise": stepwise_source,
-           "robust": robust_source}
+           "robust": robust_source, "laws": laws_source}
 
 
 @lru_cache(maxsize=None)

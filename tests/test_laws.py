@@ -199,16 +199,31 @@ def _compose(overrides=()):
         return OmegaConf.to_container(compose("config", overrides=list(overrides)), resolve=True)
 
 
-def test_the_laws_preset_is_three_gain_sets_x_three_rules_x_two_laws_in_one_batch():
+LAW_LABELS = ["model_based", "p", "d", "pd", "gradient", "norm_optimal", "model_based+Q", "pd+Q", "gradient+Q",
+              "norm_optimal+Q"]
+
+
+def test_the_laws_preset_is_ten_laws_x_three_gain_sets_x_three_rules_x_two_noise_levels_in_one_batch():
     from jilc.app import build_experiment
 
     cfg = _compose(["+experiment=laws"])
     exp = build_experiment(cfg)
-    assert exp.batch == 18 and exp.algorithms == ("bea", "co", "ilc") * 6
-    assert exp.kwargs["law"] == ["model_based"] * 9 + ["pd"] * 9
-    assert exp.gain_sets[:3] == ("set1",) * 3 and exp.gain_sets[9:12] == ("set1/pd",) * 3
-    np.testing.assert_array_equal(exp.kwargs["gamma_p"], np.diag(cfg["law"]["gamma_p"]))
-    np.testing.assert_array_equal(exp.gains.Kp[9], exp.gains.Kp[0])  # pd runs keep each set's feedback
+    assert exp.batch == 180 and exp.algorithms == ("bea", "co", "ilc") * 60
+    kinds = ["model_based", "pd", "pd", "pd", "gradient", "norm_optimal", "model_based", "pd", "gradient",
+             "norm_optimal"]
+    assert exp.kwargs["law"] == [k for k in kinds for _ in range(9)] * 2
+    assert exp.gain_sets[:3] == ("set1 sensor_sigma=0.0",) * 3
+    assert exp.gain_sets[9:12] == ("set1/p sensor_sigma=0.0",) * 3
+    assert exp.gain_sets[-1] == "set3/norm_optimal+Q sensor_sigma=0.0001"
+    Gp, Gd = np.diag(cfg["law"]["gamma_p"]), np.diag(cfg["law"]["gamma_d"])
+    for b, (gp, gd) in {9: (Gp, 0 * Gd), 18: (0 * Gp, Gd), 27: (Gp, Gd)}.items():  # p, d, pd
+        np.testing.assert_array_equal(exp.kwargs["gamma_p"][b], gp)
+        np.testing.assert_array_equal(exp.kwargs["gamma_d"][b], gd)
+    cuts = exp.kwargs["q_cutoff"]
+    assert cuts[:54] == [None] * 54 and cuts[54:90] == [5.0] * 36 and cuts[90:] == cuts[:90]
+    assert exp.kwargs["sensor"] == "encoder"
+    np.testing.assert_array_equal(exp.kwargs["sensor_sigma"][[0, 89, 90, 179]], [[0.0] * 3] * 2 + [[1e-4] * 3] * 2)
+    np.testing.assert_array_equal(exp.gains.Kp[9], exp.gains.Kp[0])  # the other laws keep each set's feedback
     default = build_experiment(_compose())
     assert default.kwargs["law"] == "model_based" and default.kwargs["q_cutoff"] is None
 
@@ -221,6 +236,9 @@ def test_the_laws_preset_is_three_gain_sets_x_three_rules_x_two_laws_in_one_batc
     (["law.q_cutoff=0.0"], "law.q_cutoff: must be in (0, Nyquist"),
     (["law.q_cutoff=5.0", "law.q_order=4"], "law.q_order: must be one of [1, 2], got 4"),
     (["grid=kp_lp", "law.kinds=[model_based,pd]", "law.gamma_p=1.0"], "law.kinds: a grid runs one learning law"),
+    (["law.kinds=[{kind: pd, gamma: 1.0}]"], "law.kinds[0].gamma: unknown key"),
+    (["law.kinds=[pd,{kind: pd}]", "law.gamma_p=1.0"], "law.kinds[1]: the label 'pd' is used twice"),
+    (["law.kinds=[{kind: pd, label: p, gamma_p: -1.0}]"], "law.kinds[0].gamma_p: entries must be finite"),
 ])
 def test_bad_law_keys_are_errors_naming_the_key(overrides, key):
     from jilc.app import ConfigError, build_experiment
@@ -230,33 +248,24 @@ def test_bad_law_keys_are_errors_naming_the_key(overrides, key):
     assert str(err.value).startswith(key) and "\n" not in str(err.value)
 
 
-def measured_rows(record: dict) -> list:
-    """The rows of docs/laws.md's table of measurements from docs/laws.json: per gain set
-    and law, each stop rule's max_i |e_i| of the last trial and its cut trials."""
-    cells: dict = {}
-    for r in record["runs"]:
-        name, _, law = r["gain_set"].partition("/")
-        text = ("diverged" if r["diverged"]
-                else f"{max(r['final_max_abs_error']):.2e} ({r['cut_trials']} cut)")
-        cells.setdefault((name, law or "model_based"), {})[r["algorithm"]] = text
-    return [f"| {name} | {law} | " + " | ".join(c[a] for a in ("bea", "co", "ilc")) + " |"
-            for (name, law), c in sorted(cells.items(), key=lambda kv: (kv[0][1] != "model_based", kv[0][0]))]
-
-
-def test_the_docs_table_is_the_committed_measurement():
+def _record() -> dict:
     import json
     import pathlib
 
-    root = pathlib.Path(__file__).resolve().parents[1]
-    record = json.loads((root / "docs" / "laws.json").read_text())
-    text = (root / "docs" / "laws.md").read_text()
-    rows = measured_rows(record)
-    assert len(rows) == 6
-    for row in rows:
-        assert row in text, row
-    assert record["command"] in text and f"dt_eff = {record['dt_eff']:.6f} s (628 intervals" in text
-    assert round(2 * math.pi / record["dt_eff"]) == 628
-    assert [r["diverged"] for r in record["runs"]] == [False] * 17 + [True]  # set3/pd, ilc
-    cfg = _compose(["+experiment=laws"])["law"]
-    assert record["gamma_p"] == cfg["gamma_p"] and record["gamma_d"] == cfg["gamma_d"]
-    assert record["max_iterations"] == 100 and not any(r["converged"] for r in record["runs"])
+    return json.loads((pathlib.Path(__file__).resolve().parents[1] / "docs" / "results" / "laws.json").read_text())
+
+
+def test_the_committed_comparison_is_the_presets_batch():
+    """docs/results/laws.json: the preset's 180 runs, each law x set x rule x noise once, each
+    with its certificate; the norm-optimal runs (only they) report their CG residual."""
+    rec = _record()
+    cfg = _compose(["+experiment=laws"])
+    assert rec["law"] == cfg["law"] and rec["max_iterations"] == cfg["ilc"]["max_iterations"]
+    assert rec["dt"] == pytest.approx(2 * math.pi / 628)
+    cells = {(r["law"], r["gain_set"], r["algorithm"], r["sigma"]) for r in rec["runs"]}
+    assert cells == {(law, s, a, sig) for law in LAW_LABELS for s in ("set1", "set2", "set3")
+                     for a in ("bea", "co", "ilc") for sig in (0.0, 1e-4)}
+    assert all(r["certificate"] is not None for r in rec["runs"])
+    assert all((r["cg_residual"] is not None) == r["law"].startswith("norm_optimal") for r in rec["runs"])
+
+

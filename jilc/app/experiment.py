@@ -334,13 +334,13 @@ def _run_kwargs(cfg: dict, n: int = 3, limits=None) -> dict:
                 reference=reference, disturbance=eta, **_law_kwargs(cfg["law"], n), **_arm_kwargs(cfg))
 
 
-def _law_kwargs(law: dict, n: int) -> dict:
+def _law_kwargs(law: dict, n: int, where: str = "law") -> dict:
     """run_ilc's law options from ``law`` (but the kinds, which the runs' list sets)."""
     def gamma(key):
         value = law[key]
         if value is None:
             return None
-        a = _array(f"law.{key}", value)
+        a = _array(f"{where}.{key}", value)
         return a * np.eye(n) if a.ndim == 0 else np.diag(a) if a.ndim == 1 else a
     return dict(gamma_p=gamma("gamma_p"), gamma_d=gamma("gamma_d"), q_cutoff=law["q_cutoff"], q_order=law["q_order"],
                 **{key: law[key] for key in ("beta", "weight_q", "weight_r", "cg_tol", "cg_maxiter")})
@@ -428,12 +428,53 @@ def _per_run_arm(kwargs: dict, conditions: list, per_condition: int, n: int) -> 
                 kwargs[k] = np.repeat(np.asarray([given if v is None else v for v in vals], np.float64), per_condition)
 
 
+LAW_ENTRY_KEYS = ("kind", "label", "gamma_p", "gamma_d", "q_cutoff", "beta", "weight_q", "weight_r")
+
+
 def _laws(cfg: dict) -> list:
-    """law.kinds, at least one."""
+    """law.kinds, at least one: each a law's name, or a dict ``{kind, label, ...}`` whose
+    other keys (LAW_ENTRY_KEYS) replace the law.* keys for its runs (docs/laws.md#the-preset)."""
     kinds = list(cfg["law"]["kinds"])
     if not kinds:
         raise ConfigError("law.kinds: must name at least one learning law")
     return kinds
+
+
+def _law_name(entry) -> str:
+    return entry["kind"] if isinstance(entry, dict) else entry
+
+
+def _law_label(entry) -> str:
+    return str(entry.get("label", entry["kind"])) if isinstance(entry, dict) else entry
+
+
+def _check_entries(laws: list) -> None:
+    labels = [_law_label(e) for e in laws]
+    for i, e in enumerate(laws):
+        if isinstance(e, dict):
+            bad = [k for k in e if k not in LAW_ENTRY_KEYS]
+            if bad or "kind" not in e:
+                raise ConfigError(f"law.kinds[{i}].{bad[0] if bad else 'kind'}: "
+                                  f"{'unknown key' if bad else 'missing'}; expected keys {list(LAW_ENTRY_KEYS)}")
+        if labels.count(labels[i]) > 1:
+            raise ConfigError(f"law.kinds[{i}]: the label {labels[i]!r} is used twice; give each entry its own label")
+
+
+def _per_run_laws(kwargs: dict, cfg: dict, entries: list, n: int) -> None:
+    """The law options of dict entries of law.kinds as per-run values in ``kwargs`` (one
+    entry per run: its law.kinds entry)."""
+    if not any(isinstance(e, dict) for e in entries):
+        return
+    opts = [_law_kwargs({**cfg["law"], **{k: v for k, v in e.items() if k not in ("kind", "label")}}, n,
+                        f"law.kinds[{cfg['law']['kinds'].index(e)}]") if isinstance(e, dict)
+            else _law_kwargs(cfg["law"], n) for e in entries]
+    for key in ("gamma_p", "gamma_d"):
+        if any(o[key] is not None for o in opts):
+            kwargs[key] = np.stack([np.zeros((n, n)) if o[key] is None else o[key] for o in opts])
+    cuts = [o["q_cutoff"] for o in opts]
+    kwargs["q_cutoff"] = None if all(c is None for c in cuts) else cuts
+    for key in ("beta", "weight_q", "weight_r"):
+        kwargs[key] = np.asarray([o[key] for o in opts], np.float64)
 
 
 def _engine_check(robot, estimate, gains, algorithms, kwargs, sources=()) -> None:
@@ -480,14 +521,16 @@ def build_experiment(cfg: dict) -> Experiment:
     named = _named_sets(cfg, n)
     sources = _scale_sources(fb, lr, n) + list(named.values())
     laws = _laws(cfg)  # law x gain set x algorithm; a run of another law than (3.2) is labelled "set/law"
+    _check_entries(laws)
     conditions = _conditions(cfg)  # arm.cross (docs/robust.md), outermost
     runs = [(law, name) for law in laws for name in named for _ in algorithms]
-    labels = [name if law == "model_based" else f"{name}/{law}" for law, name in runs]
+    labels = [name if law == "model_based" else f"{name}/{_law_label(law)}" for law, name in runs]
     if len(conditions) > 1:
         _per_run_arm(kwargs, conditions, len(runs), n)
         labels = [f"{lab} {cond}" for cond, _ in conditions for lab in labels]
         runs = runs * len(conditions)
-    kwargs["law"] = laws[0] if len(laws) == 1 else [law for law, _ in runs]  # one name: any batch size
+    _per_run_laws(kwargs, cfg, [law for law, _ in runs], n)
+    kwargs["law"] = _law_name(laws[0]) if len(laws) == 1 else [_law_name(law) for law, _ in runs]
     scaled = {name: _scaled(g, fb, lr) for name, (_, g) in named.items()}
     # With no algorithm there is nothing to stack: one set goes to the check, which names them.
     gains = stack_gains([scaled[name] for _, name in runs], n) if runs else next(iter(scaled.values()))
@@ -502,6 +545,8 @@ def _grid_experiment(cfg, robot, estimate, algorithms, kwargs, fb, lr) -> Experi
     laws = _laws(cfg)
     if len(laws) > 1:
         raise ConfigError(f"law.kinds: a grid runs one learning law, got {laws}")
+    if isinstance(laws[0], dict):
+        raise ConfigError("law.kinds: a grid runs one learning law by its name, got a dict entry")
     kwargs["law"] = laws[0]
     base_name = grid["base"]
     if base_name not in cfg["gains"]["sets"]:

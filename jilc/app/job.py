@@ -6,15 +6,19 @@ import logging
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..engine import distributed
+from ..engine.gains import GAIN_FIELDS, Gains
 from ..engine.loop import run_ilc
+from ..model.robot import robot_batch_size
 from ..results.atomic import staged_files
 from ..results.rows import table_rows, write_csv
 from ..results.run_dir import SUMMARY, load, save_run
 from . import checkpoint as ckpt
 from .console import Progress, format_grid_summary, format_table
 from .errors import ConfigError, config_error
-from .experiment import Experiment, build_experiment
+from .experiment import ARM_KEYS, Experiment, build_experiment
 from .schema import typed_config
 
 __all__ = ["MAX_TRAJECTORY_RUNS", "COMPLETE", "run_job", "plan_job", "run_engine", "write_job", "job_rho",
@@ -194,17 +198,70 @@ def job_certificates(cfg: dict, exp: Experiment) -> list | None:
     ``output.certify``, else None."""
     if not cfg["output"].get("certify"):
         return None
-    from ..engine.certify import certify
+    from ..engine.components.laws import LAWS
     from ..engine.options import RunOptions
 
-    batch = {k for k, f in RunOptions.__dataclass_fields__.items() if f.metadata["batch"]} - {"law"}
+    # the certificate is of the ideal arm's trial linearised along the reference: the
+    # real-arm options (the encoder's noise, ...) and the stop rules play no part
+    batch = {k for k, f in RunOptions.__dataclass_fields__.items() if f.metadata["batch"]} - {"law"} - set(ARM_KEYS)
+    kwargs = {k: v for k, v in exp.kwargs.items() if k in batch}
+    kwargs["law"] = exp.kwargs.get("law", "model_based")
+    iterations = cfg["output"].get("certify_iterations", 200)
+    first, which = _distinct_runs(exp, kwargs)  # runs that differ only in what plays no part: certified once
+    if first is None:
+        return _certify_rows(exp, exp.gains, kwargs, iterations)
+    laws = kwargs["law"] if isinstance(kwargs["law"], (list, tuple)) else [kwargs["law"]] * exp.batch
+    rows = [None] * len(first)
+    # per-sample and trial-level laws apart: the per-sample runs' products then skip the CG
+    for level in (False, True):
+        part = [i for i, b in enumerate(first) if LAWS.resolve(laws[b]).trial_level == level]
+        if part:
+            idx = first[part]
+            gains = Gains(*(np.asarray(g)[idx] for g in exp.gains))
+            for i, row in zip(part, _certify_rows(exp, gains, _take(kwargs, idx, exp.batch), iterations)):
+                rows[i] = row
+    return [dict(rows[i]) for i in which]
+
+
+def _certify_rows(exp: Experiment, gains, kwargs: dict, iterations: int) -> list:
+    from ..engine.certify import certify
+
     try:
-        cert = certify(exp.robot, exp.estimate, exp.gains, law=exp.kwargs.get("law", "model_based"),
-                       **{k: v for k, v in exp.kwargs.items() if k in batch})
+        cert = certify(exp.robot, exp.estimate, gains, iterations=iterations, **kwargs)
     except ValueError as err:
         raise config_error(err) from None
     return [{"rho": float(r), "sigma": float(s), "rho_24": float(r24), "rho_method": m}
             for r, s, r24, m in zip(cert.rho, cert.sigma, cert.rho_24, cert.rho_method)]
+
+
+def _per_run(v, B: int) -> bool:
+    """Whether an option's value is one per run (a list of B, or an array of leading axis B)."""
+    return (isinstance(v, (list, tuple)) and len(v) == B) or (isinstance(v, np.ndarray) and v.ndim >= 1
+                                                               and v.shape[0] == B)
+
+
+def _take(kwargs: dict, idx, B: int) -> dict:
+    """``kwargs`` with its per-run entries at ``idx``."""
+    return {k: ([v[i] for i in idx] if isinstance(v, (list, tuple)) else v[idx]) if _per_run(v, B) else v
+            for k, v in kwargs.items()}
+
+
+def _distinct_runs(exp: Experiment, kwargs: dict) -> tuple:
+    """(the first run of each distinct certificate input: gains and per-run options, each
+    run's index into them), or (None, None) for a batch of model variants or of one run."""
+    B = exp.batch
+    if B < 2 or robot_batch_size(exp.robot) > 1 or robot_batch_size(exp.estimate) > 1:
+        return None, None
+    values = {**{k: v for k, v in kwargs.items() if _per_run(v, B)},
+              **{f: np.asarray(g) for f, g in zip(GAIN_FIELDS, exp.gains)}}
+    first, which, seen = [], [], {}
+    for b in range(B):
+        key = repr(sorted((k, np.asarray(v[b]).tolist()) for k, v in values.items()))
+        if key not in seen:
+            seen[key] = len(first)
+            first.append(b)
+        which.append(seen[key])
+    return np.asarray(first), which
 
 
 def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = None) -> dict:

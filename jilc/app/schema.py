@@ -185,8 +185,9 @@ class IlcConf:
 class LawConf:
     """The learning laws (docs/laws.md)."""
 
-    kinds: List[str] = _list([_RUN["law"]])  # crossed with gain_sets x algorithms: model_based (3.2), pd,
-    # gradient, norm_optimal, or a registered law's name
+    kinds: List[Any] = _list([_RUN["law"]])  # crossed with gain_sets x algorithms: model_based (3.2), pd,
+    # gradient, norm_optimal, or a registered law's name; or a dict {kind, label, and any of gamma_p,
+    # gamma_d, q_cutoff, beta, weight_q, weight_r}: those keys for its runs (labelled set/label)
     # the pd law's gains on e and e': a number (times I), n numbers (the diagonal) or n x n; null: zeros
     gamma_p: Any = _RUN["gamma_p"]
     gamma_d: Any = _RUN["gamma_d"]
@@ -236,6 +237,7 @@ class OutputConf:
     trajectory_every: int = 20  # keep every trial's positions every this many samples (Fig. 4); 0 = last only
     rho: bool = True  # compute rho of (2.4)
     certify: bool = False  # each run's convergence certificate (jilc.certify) in summary.json's "certificates"
+    certify_iterations: int = 200  # the certificates' Lanczos / power-iteration steps (sigma: a lower bound)
     checkpoint_every: int = 1  # save checkpoint.npz every this many iterations; 0 = never
     checkpoint_interval: float = 60.0  # [s] at least this long between two saves (1 process); 0 = every due one
     final_signals: Optional[bool] = None  # write each run's last u and q; null: for batches of at most 64 runs
