@@ -148,3 +148,24 @@ def test_the_transient_growth_table_is_the_committed_measurement():
     assert by["ilc"]["growth"] >= 10
     assert by["bea"]["growth"] < by["ilc"]["growth"] / 5 and by["co"]["growth"] < by["ilc"]["growth"] / 5
     assert (root / "docs" / "figures" / "transient_growth.png").is_file()
+
+
+def test_the_committed_comparisons_certificates_agree_with_its_runs():
+    """docs/results/laws.json (docs/laws.md#certificates-against-the-runs), its 30 noise-free
+    plain-ILC runs: those predicted monotone (sigma < 1) have a non-increasing error norm; those
+    predicted convergent (rho < 1) end below trial 0's; those with rho > 1 are the norm-optimal
+    runs of a truncated CG, rho within 1e-3 of 1, and none grew tenfold."""
+    import json
+    import pathlib
+
+    from jilc.results.laws import agreement
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    rec = json.loads((root / "docs" / "results" / "laws.json").read_text())
+    a = agreement(rec)
+    assert a["plain"] == 30
+    assert a["monotone"] == ["set1/gradient", "set2/gradient", "set3/gradient"] and all(a["monotone_held"])
+    assert a["counts"]["convergent"] == 18 and all(a["convergent_below"])
+    assert a["divergent"] == ["set1/norm_optimal", "set2/norm_optimal", "set3/norm_optimal"]
+    assert 0 < a["divergent_rho_excess"] < 1e-3 and a["divergent_cg_residual"] > 0.1
+    assert not any(a["divergent_grew"])

@@ -269,3 +269,26 @@ def test_the_committed_comparison_is_the_presets_batch():
     assert all((r["cg_residual"] is not None) == r["law"].startswith("norm_optimal") for r in rec["runs"])
 
 
+
+
+def test_what_the_laws_page_says_of_the_comparison_holds_on_its_file():
+    """Only the model-based runs (with and without Q) met mu; none diverged; each noisy run met
+    mu exactly when its noise-free twin did, and if not, its last error within 5 % of the twin's; the P, D and
+    PD runs without Q have rho = 1; the norm-optimal CG was truncated (residual > cg_tol)."""
+    rec = _record()
+    runs = rec["runs"]
+    assert {r["law"] for r in runs if r["converged"]} == {"model_based", "model_based+Q"}
+    assert not any(r["diverged"] for r in runs)
+    twin = {(r["law"], r["gain_set"], r["algorithm"]): r for r in runs if r["sigma"] == 0}
+    noisy = [r for r in runs if r["sigma"] == 1e-4]
+    assert len(noisy) == len(twin) == 90
+    for r in noisy:
+        t = twin[(r["law"], r["gain_set"], r["algorithm"])]
+        assert r["converged"] == t["converged"]
+        if not t["converged"]:
+            assert abs(r["final_error"] - t["final_error"]) <= 0.05 * t["final_error"]
+    for r in runs:
+        if r["law"] in ("p", "d", "pd"):
+            assert r["certificate"]["rho"] == 1.0 and r["certificate"]["rho_method"] == "blocks"
+    res = [r["cg_residual"] for r in runs if r["cg_residual"] is not None]
+    assert min(res) > rec["law"]["cg_tol"]

@@ -8,7 +8,7 @@
 defaults:
   - override /algorithm: all
 sim:
-  dt: 0.01  # N = 628: the trial-level laws' linearised trials cost one to ten of its trials per update
+  dt: 0.01  # N = 628 (the default 1e-3 is ten times the trials' cost)
 ilc:
   max_iterations: 30
 law:

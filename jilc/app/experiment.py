@@ -456,7 +456,7 @@ def _check_entries(laws: list) -> None:
             if bad or "kind" not in e:
                 raise ConfigError(f"law.kinds[{i}].{bad[0] if bad else 'kind'}: "
                                   f"{'unknown key' if bad else 'missing'}; expected keys {list(LAW_ENTRY_KEYS)}")
-        if labels.count(labels[i]) > 1:
+        if labels[i] in labels[:i]:
             raise ConfigError(f"law.kinds[{i}]: the label {labels[i]!r} is used twice; give each entry its own label")
 
 
@@ -468,6 +468,12 @@ def _per_run_laws(kwargs: dict, cfg: dict, entries: list, n: int) -> None:
     opts = [_law_kwargs({**cfg["law"], **{k: v for k, v in e.items() if k not in ("kind", "label")}}, n,
                         f"law.kinds[{cfg['law']['kinds'].index(e)}]") if isinstance(e, dict)
             else _law_kwargs(cfg["law"], n) for e in entries]
+    for e, o in zip(entries, opts):
+        for key in ("gamma_p", "gamma_d"):
+            if isinstance(e, dict) and key in e and o[key] is not None and not (np.isfinite(o[key]).all()
+                                                                               and (o[key] >= 0).all()):
+                raise ConfigError(f"law.kinds[{cfg['law']['kinds'].index(e)}].{key}: entries must be finite "
+                                  f"and >= 0, got {e[key]!r}")
     for key in ("gamma_p", "gamma_d"):
         if any(o[key] is not None for o in opts):
             kwargs[key] = np.stack([np.zeros((n, n)) if o[key] is None else o[key] for o in opts])

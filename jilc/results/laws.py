@@ -97,7 +97,12 @@ def agreement(rec: dict) -> dict:
     name = lambda r: f"{r['gain_set']}/{r['law']}"  # noqa: E731
     return dict(plain=len(plain), divergent=[name(r) for r in div], divergent_grew=[grew(r) for r in div],
                 monotone=[name(r) for r in mono], monotone_held=[monotone(r) for r in mono],
-                convergent=[name(r) for r in conv], convergent_below=[below(r) for r in conv])
+                convergent=[name(r) for r in conv], convergent_below=[below(r) for r in conv],
+                counts=dict(divergent=len(div), monotone=len(mono), convergent=len(conv),
+                            divergent_grew=sum(grew(r) for r in div)),
+                divergent_rho_excess=max((r["certificate"]["rho"] - 1 for r in div), default=0.0),
+                divergent_cg_residual=min((r["cg_residual"] for r in div if r["cg_residual"] is not None),
+                                          default=None))
 
 
 def main(argv=None) -> None:
