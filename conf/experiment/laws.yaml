@@ -8,7 +8,7 @@
 defaults:
   - override /algorithm: all
 sim:
-  dt: 0.01  # N = 628 (the default 1e-3 is ten times the trials' cost)
+  dt: 0.01  # N = 628: the coarse grid of docs/laws.md
 ilc:
   max_iterations: 30
 law:

@@ -433,7 +433,7 @@ LAW_ENTRY_KEYS = ("kind", "label", "gamma_p", "gamma_d", "q_cutoff", "beta", "we
 
 def _laws(cfg: dict) -> list:
     """law.kinds, at least one: each a law's name, or a dict ``{kind, label, ...}`` whose
-    other keys (LAW_ENTRY_KEYS) replace the law.* keys for its runs (docs/laws.md#the-preset)."""
+    other keys (LAW_ENTRY_KEYS) replace the law.* keys for its runs (docs/laws.md#the-comparison)."""
     kinds = list(cfg["law"]["kinds"])
     if not kinds:
         raise ConfigError("law.kinds: must name at least one learning law")
