@@ -292,3 +292,20 @@ def test_what_the_laws_page_says_of_the_comparison_holds_on_its_file():
             assert r["certificate"]["rho"] == 1.0 and r["certificate"]["rho_method"] == "blocks"
     res = [r["cg_residual"] for r in runs if r["cg_residual"] is not None]
     assert min(res) > rec["law"]["cg_tol"]
+
+
+def test_the_job_certifies_each_distinct_run_of_the_preset_once():
+    """output.certify groups the preset's 180 runs by what the certificate reads (gains, law and
+    its per-run options; not the stop rule or the noise): 30 groups, one per law and gain set."""
+    from jilc.app import build_experiment
+    from jilc.app.job import _distinct_runs
+
+    exp = build_experiment(_compose(["+experiment=laws"]))
+    kw = {k: exp.kwargs[k] for k in ("law", "gamma_p", "gamma_d", "q_cutoff", "beta", "weight_q", "weight_r")}
+    first, which = _distinct_runs(exp, kw)
+    assert len(first) == 30 and len(which) == 180
+    for b, g in enumerate(which):
+        a = first[g]
+        assert exp.gain_sets[a].split()[0] == exp.gain_sets[b].split()[0]  # the same set/law label
+        assert kw["law"][a] == kw["law"][b] and kw["q_cutoff"][a] == kw["q_cutoff"][b]
+    assert len({exp.gain_sets[a].split()[0] for a in first}) == 30
