@@ -175,32 +175,34 @@ def test_a_trial_level_law_runs_one_trial_per_call():
     assert str(err.value).startswith("pipeline: a trial-level law (law) runs one trial per call")
 
 
-def test_trial_level_laws_learn_on_the_planners_own_choice_and_report_the_cg_residual(lifted, engine_u1):
-    """Without a checkpoint (the planner picks the executor) the gradient run's u_1 is the
-    fixture's; a norm-optimal CG stopped after 2 steps reports the relative residual that
-    NumPy computes for its du on the normal equations; the gradient run reports none (NaN)."""
-    G, e0 = lifted
-    res = jilc.run_ilc(ROBOT, ESTIMATE, GAINS, ["ilc", "ilc"], law=["gradient", "norm_optimal"], beta=BETA,
-                       weight_q=W_Q, weight_r=W_R, cg_tol=1e-12, cg_maxiter=2, max_iterations=2, **SHORT)
-    np.testing.assert_allclose(res.u[0], engine_u1[0], rtol=0, atol=1e-12 * np.abs(engine_u1[0]).max())
-    assert np.isnan(res.cg_residual[0]).all()
-    A = W_Q * G.T @ G + W_R * np.eye(G.shape[0])
-    b = W_Q * G.T @ e0.ravel()
-    numpy_residual = np.linalg.norm(A @ res.u[1].ravel() - b) / np.linalg.norm(b)
-    assert 1e-4 < numpy_residual < 1  # truncated: far from cg_tol
-    assert abs(res.cg_residual[1, 0] - numpy_residual) < 1e-3 * numpy_residual
+@pytest.mark.parametrize("law", ["gradient", "norm_optimal", ["pd", "gradient"]])
+def test_the_planner_runs_a_trial_level_law_one_trial_per_call(law):
+    """Without a checkpoint the planner would pipeline a small batch (P trials per call, where
+    the trial-level step is not taken); with a trial-level law it picks one trial per call."""
+    from jilc.engine.executors import Pipelined
+    from jilc.engine.memory import Available
+    from jilc.engine.options import RunOptions
+    from jilc.engine.planner import Machine, plan
+    from jilc.engine.batch import prepare
+
+    machine = Machine(devices=1, processes=1, cpu=True, memory=Available(shared=2 ** 40))
+    B = 1 if isinstance(law, str) else len(law)
+    batch = prepare(ROBOT, ESTIMATE, GAINS, ["ilc"] * B, law=law, gamma_p=I3, **SHORT)
+    assert not isinstance(plan(batch, RunOptions(), machine), Pipelined)
+    plain = prepare(ROBOT, ESTIMATE, GAINS, ["ilc"] * B, law="pd", gamma_p=I3, **SHORT)
+    assert isinstance(plan(plain, RunOptions(), machine), Pipelined)  # what the check would miss
 
 
 def test_with_an_encoder_the_trial_level_laws_learn_from_the_measured_error(lifted):
     """sensor='encoder' (sigma = 1e-3 rad): u_1 = u_0 + beta G^T (q_d - y) with y the trial's
-    measured positions (recorded), G the noise-free linearisation along u_0 = 0; the
-    norm-optimal u_1 solves the normal equations with that e. The noise moves u_1 by far
-    more than the tolerance."""
+    measured positions (recorded), G the noise-free linearisation along u_0 = 0; the noise moves
+    u_1 by far more than the tolerance. A norm-optimal CG stopped after 2 steps reports the
+    relative residual that NumPy computes for its du on the normal equations with that e."""
     G, e0 = lifted
     q_d = _ref_trial(np.zeros((N + 1, 3))).y + e0
     states = []
     res = jilc.run_ilc(ROBOT, ESTIMATE, GAINS, ["ilc", "ilc"], law=["gradient", "norm_optimal"], beta=BETA,
-                       weight_q=W_Q, weight_r=W_R, cg_tol=1e-12, max_iterations=2, sensor="encoder",
+                       weight_q=W_Q, weight_r=W_R, cg_tol=1e-12, cg_maxiter=2, max_iterations=2, sensor="encoder",
                        sensor_sigma=1e-3, derivative="central", seed=3, save_trajectories=1,
                        checkpoint=lambda s: states.append(s["u"]), **SHORT)
     u1 = np.moveaxis(states[0], 1, 0)[:, : N + 1]
@@ -208,8 +210,11 @@ def test_with_an_encoder_the_trial_level_laws_learn_from_the_measured_error(lift
     grad = (BETA * G.T @ e).reshape(N + 1, 3)
     np.testing.assert_allclose(u1[0], grad, rtol=0, atol=1e-6 * np.abs(grad).max())
     assert np.abs(grad - (BETA * G.T @ e0.ravel()).reshape(N + 1, 3)).max() > 1e-3 * np.abs(grad).max()
-    du = np.linalg.solve(W_Q * G.T @ G + W_R * np.eye(G.shape[0]), W_Q * G.T @ e).reshape(N + 1, 3)
-    np.testing.assert_allclose(u1[1], du, rtol=0, atol=1e-5 * np.abs(du).max())
+    assert np.isnan(res.cg_residual[0]).all()
+    A, b = W_Q * G.T @ G + W_R * np.eye(G.shape[0]), W_Q * G.T @ e
+    numpy_residual = np.linalg.norm(A @ u1[1].ravel() - b) / np.linalg.norm(b)
+    assert 1e-4 < numpy_residual < 1  # truncated: far from cg_tol
+    assert abs(res.cg_residual[1, 0] - numpy_residual) < 1e-3 * numpy_residual
 
 
 @pytest.mark.parametrize("options, key", [
