@@ -1,0 +1,153 @@
+"""``python -m jilc.bench --real-arm``: the real arm's options on against off, same run.
+
+The batch is the bench's (:func:`jilc.bench.throughput.uncut_batch`: the paper's gain
+sets, BEA and CO, eps so wide that no trial is cut) with the options of one
+*variant* (:data:`VARIANTS`) added to :func:`jilc.engine.batch.prepare`: ``off`` (the
+paper's ideal arm), each option alone, and ``all`` (an encoder with noise and
+quantisation, a torque limit, a digital controller with its zero-order hold and an
+input delay). Each variant is compiled (excluded from the timing, reported), warmed
+up, and timed as the best of ``repeat`` calls of one batched ILC iteration (trial
+and learning update, one trial per call on one device, as run_ilc runs a batch with
+draws); the variants run back to back in one process, so their ratios to ``off``
+(``ratio_off``) are of the same load. A trial-step is one sample of one run.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+__all__ = ["VARIANTS", "options", "bench_variant", "bench_real_arm", "summary"]
+
+# the options of each variant; ``all`` is what the guard compares with ``off``
+SIGMA = 1e-4  # [rad] the encoder's noise
+QUANTUM = 1e-5  # [rad] its resolution
+LIMIT = (1.0, 4.0, 1.0)  # [N m] the robust preset's binding limit (docs/robust.md)
+PERIOD = 2  # control period [samples]
+DELAY = 1  # input delay [control samples]
+VARIANTS = ("off", "encoder", "noise", "quantisation", "torque_limit", "zoh", "delay", "all")
+
+
+def options(variant: str, dt: float, T: float = 2.0 * math.pi) -> dict:
+    """The :func:`jilc.engine.batch.prepare` options of ``variant`` at step ``dt`` (the
+    control period a multiple of the effective step T / round(T / dt))."""
+    dt = T / round(T / dt)
+    encoder = dict(sensor="encoder")
+    table = dict(
+        off={},
+        encoder=encoder,  # positions only, sigma = 0: the draws and the update after the trial
+        noise={**encoder, "sensor_sigma": SIGMA},
+        quantisation={**encoder, "sensor_quantum": QUANTUM},
+        torque_limit=dict(torque_limit=list(LIMIT)),
+        zoh=dict(control_period=PERIOD * dt),
+        delay=dict(control_period=PERIOD * dt, input_delay=DELAY),
+    )
+    table["all"] = {**table["noise"], **table["quantisation"], **table["torque_limit"], **table["delay"]}
+    if variant not in table:
+        raise ValueError(f"variant: unknown name {variant!r}; expected one of {list(VARIANTS)}")
+    return table[variant]
+
+
+def bench_variant(variant: str, B: int, dt: float, repeat: int = 3) -> dict:
+    """Time one batched ILC iteration of ``variant`` (see the module doc); a result row."""
+    import jax
+    import jax.numpy as jnp
+
+    import jilc
+    from jilc.engine.batch import prepare
+    from jilc.engine.iteration import batched_iteration
+
+    from .throughput import _batch
+
+    gains, algos = _batch(B)
+    batch = prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=dt, eps=1e3, co_margin=1e3,
+                    **options(variant, dt))
+    st, p = batch.st, batch.p
+    active = jnp.ones((B,), bool)
+    trial = jnp.zeros((B,), jnp.int32) if st.draws else None
+
+    def fresh_u():
+        return tuple(jnp.zeros((st.samples, B), st.dtype) for _ in range(st.n))
+
+    t0 = time.perf_counter()
+    compiled = batched_iteration.lower(st, p, fresh_u(), active, False, trial=trial).compile()
+    compile_s = time.perf_counter() - t0
+    out = compiled(p, fresh_u(), active, False, trial=trial)
+    jax.block_until_ready(out)
+    best = math.inf
+    for k in range(repeat):
+        del out
+        u = fresh_u()
+        jax.block_until_ready(u)
+        t0 = time.perf_counter()
+        out = compiled(p, u, active, False, trial=None if trial is None else trial + k + 1)
+        jax.block_until_ready(out)
+        best = min(best, time.perf_counter() - t0)
+    stats = out[1]
+    cut = int(np.sum(np.asarray(stats.j_star) != st.N + 1))
+    if cut:
+        raise RuntimeError(f"bench: {cut} of {B} trials of variant {variant!r} were cut; the count would be wrong")
+    saturated = float(np.mean(np.asarray(stats.saturated))) / (st.N + 1) if st.actuator.limits else 0.0
+    return dict(variant=variant, batch=B, dt=dt, N=st.N, trial_steps_per_s=B * (st.N + 1) / best,
+                s_per_iteration=best, compile_s=compile_s, saturated_fraction=saturated,
+                options={k: v for k, v in options(variant, dt).items()})
+
+
+def bench_real_arm(B: int = 1024, dt: float = 1e-3, repeat: int = 3, variants=VARIANTS) -> list:
+    """The rows of ``variants`` (``off`` first), each with its ratio to ``off``."""
+    from .throughput import _release_memory
+
+    names = ["off"] + [v for v in variants if v != "off"]
+    rows = []
+    for v in names:
+        rows.append(bench_variant(v, B, dt, repeat))
+        _release_memory()
+    off = rows[0]["trial_steps_per_s"]
+    for r in rows:
+        r["ratio_off"] = r["trial_steps_per_s"] / off
+    return rows
+
+
+def summary(rows: list) -> dict:
+    """The guard's numbers of the rows: the ratio of ``all`` to ``off``."""
+    by = {r["variant"]: r for r in rows}
+    return dict(batch=rows[0]["batch"], dt=rows[0]["dt"],
+                off=by["off"]["trial_steps_per_s"],
+                all=by["all"]["trial_steps_per_s"] if "all" in by else None,
+                ratio=by["all"]["ratio_off"] if "all" in by else None)
+
+
+def main(argv=None) -> int:
+    """``python -m jilc.bench --real-arm [--batch B] [--dt DT] [--repeat R] [--variants ...]
+    [--out FILE] [--json]``: the rows and the guard's summary as one JSON object."""
+    import argparse
+    import json
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m jilc.bench --real-arm", description=__doc__.splitlines()[0])
+    parser.add_argument("--real-arm", action="store_true", required=True)
+    parser.add_argument("--batch", type=int, default=1024)
+    parser.add_argument("--dt", type=float, default=1e-3)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS),
+                        help="the variants timed after `off` (default: every option alone, then all)")
+    parser.add_argument("--out", default=None, help="also write the JSON object to this file (atomically)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    args = parser.parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    rows = bench_real_arm(args.batch, args.dt, args.repeat, args.variants)
+    for r in rows:
+        print(f"real arm B={r['batch']} dt={r['dt']:g} {r['variant']:>12s}: {r['trial_steps_per_s']:.3e} "
+              f"trial-steps/s, {r['ratio_off']:.2f}x off, compile {r['compile_s']:.1f} s", file=sys.stderr)
+    out = {"real_arm": rows, "summary": summary(rows)}
+    text = json.dumps(out)
+    if args.out:
+        from jilc.results.atomic import atomic_write_text
+
+        atomic_write_text(args.out, text + "\n")
+    print(text if args.json else json.dumps(out, indent=1))
+    return 0
