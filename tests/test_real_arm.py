@@ -339,3 +339,72 @@ def test_saturation_runs_pipelined_with_the_results_of_one_trial_per_call(model)
     assert np.all(single.saturated_time > 0)
     np.testing.assert_allclose(piped.saturated_time, single.saturated_time, rtol=0, atol=1e-12)
     _same(piped, 0, single, 0)
+
+
+def test_the_per_sample_normals_are_gaussian_and_depend_on_the_key_sample_and_joint_only():
+    """randomness.sample_normals: entry (j, i, b) is a function of run b's stream key, j
+    and i alone (the same for any number of rows and beside any other run), and the
+    draws are standard normal (Kolmogorov-Smirnov against scipy.stats.norm)."""
+    import scipy.stats
+
+    normals = jax.jit(randomness.sample_normals, static_argnums=(1, 2, 3))
+    with jax.enable_x64(True):
+        k = jnp.asarray([[1, 2], [3, 4], [5, 6]], jnp.uint32)
+        z = np.asarray(normals(k, 9, 3, jnp.float64))  # (9, 3, 3)
+        longer = np.asarray(normals(k[::-1], 12, 3, jnp.float64))[:9, :, ::-1]
+        big = np.asarray(normals(k[:1], 20000, 2, jnp.float64))[:, :, 0]
+    assert z.shape == (9, 3, 3) and np.array_equal(z, longer)
+    for i in range(2):  # each joint, and the even and odd samples (cos and sin of a pair)
+        assert scipy.stats.kstest(big[:, i], "norm").pvalue > 0.01
+        assert scipy.stats.kstest(big[i::2].ravel(), "norm").pvalue > 0.01
+    assert abs(np.corrcoef(big[0::2, 0], big[1::2, 0])[0, 1]) < 4 / np.sqrt(10000)  # the pair's two
+
+
+def test_the_real_arm_bench_times_every_option_off_and_on_in_one_run():
+    """python -m jilc.bench --real-arm's rows (timings are not asserted): off first, the
+    ratio of each variant to it, the limit binding, and the summary's ratio."""
+    from jilc.bench.realarm import bench_real_arm, options, summary
+
+    with jax.enable_x64(True):
+        rows = bench_real_arm(2, 0.01, repeat=1, variants=["all"])
+    assert [r["variant"] for r in rows] == ["off", "all"] and rows[0]["ratio_off"] == 1.0
+    assert set(rows[1]["options"]) == {"sensor", "sensor_sigma", "sensor_quantum", "torque_limit",
+                                       "control_period", "input_delay"}
+    assert rows[1]["saturated_fraction"] > 0 and rows[0]["saturated_fraction"] == 0
+    s = summary(rows)
+    assert s["ratio"] == rows[1]["trial_steps_per_s"] / rows[0]["trial_steps_per_s"]
+    assert options("zoh", 0.1)["control_period"] == pytest.approx(2 * 2 * np.pi / 63)  # 2 steps of T / N
+
+
+def test_the_digital_feedback_reads_the_encoders_filtered_difference():
+    """An encoder (sigma = 0: exact positions) with a digital controller: the feedback's
+    velocity is the causal v_c = a v_{c-1} + (1 - a)(y_c - y_{c-1}) / T_c, a =
+    exp(-2 pi f_v T_c): the component against scipy.signal.lfilter on the same samples,
+    and a trial against the NumPy reference with the same estimate."""
+    from jilc.bench import numpy_ref as nr
+    from jilc.engine.components import timing
+
+    rng = np.random.default_rng(0)
+    y, Tc, a, v0 = rng.normal(size=(12, 2)), 0.05, 0.6, np.array([0.3, -0.2])
+    kind = timing.Digital(period=1, estimate_velocity=True)
+    h = timing.initial(kind, [jnp.asarray(y[0, i:i + 1]) for i in range(2)], [jnp.asarray(v0[i:i + 1]) for i in range(2)])
+    p = timing.TimingParams(delay=jnp.zeros(1, jnp.int32), alpha=jnp.asarray([a]))
+    v = []
+    for j in range(1, 12):
+        est, y_prev = timing.velocity(kind, p, h, [jnp.asarray(y[j, i:i + 1]) for i in range(2)], True, Tc)
+        h = h._replace(v=est, y_prev=y_prev)
+        v.append(np.concatenate(est))
+    ref = scipy.signal.lfilter([(1 - a) / Tc], [1, -a], np.diff(y, axis=0), axis=0, zi=a * v0[None, :])[0]
+    np.testing.assert_allclose(np.stack(v), ref, rtol=1e-12)
+
+    robot, estimate, set1 = jilc.paper_robot(), jilc.paper_estimate(), jilc.paper_gains("set1")
+    opts = dict(dt=4e-2, T=2.0, max_iterations=1, mu=1e-12)
+    f_v, period = 2.0, 3
+    res = jilc.run_ilc(robot, estimate, set1, "ilc", sensor="encoder", control_period=period * 0.04,
+                       input_delay=1, velocity_cutoff=f_v, **opts)
+    alpha = np.exp(-2 * np.pi * f_v * period * 0.04)
+    ref = nr.run(robot, estimate, *set1, algorithm="ilc", control_period=period, input_delay=1,
+                 velocity_alpha=alpha, **opts)
+    np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=1e-9)
+    exact = nr.run(robot, estimate, *set1, algorithm="ilc", control_period=period, input_delay=1, **opts)
+    assert np.abs(exact["max_abs_error"] - ref["max_abs_error"]).max() > 1e-4  # the estimate makes a difference

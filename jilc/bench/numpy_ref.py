@@ -416,6 +416,7 @@ def trial(
     torque_limit=None,
     control_period: int = 0,
     input_delay: int = 0,
+    velocity_alpha=None,
 ) -> TrialResult:
     """One trial of BEA-ILC / CO-ILC / ILC, docs/model.md#4-one-trial taken literally.
 
@@ -468,6 +469,10 @@ def trial(
         the feedback (3.1) is computed at x_j and held (zero-order hold) until the
         next control sample, the torque applied from control sample c on being the
         one computed at control sample c - ``input_delay`` (zero before the first).
+      velocity_alpha: None (the feedback of a digital controller reads the exact q'),
+        or a in [0, 1): it reads the causal estimate v_c = a v_{c-1} + (1 - a)
+        (y_c - y_{c-1}) / (control_period dt_eff), updated at each control sample
+        (before the first: v = q'_d(0), y = q(0)).
 
     Returns:
       :class:`TrialResult`. Sampled states after j* are frozen at the state of
@@ -535,6 +540,7 @@ def trial(
     limit = None if torque_limit is None else np.broadcast_to(np.asarray(torque_limit, np.float64), (n,))
     held = None  # the digital controller's applied torque (None: continuous feedback)
     queue = [zero] * (int(input_delay) + 1)  # queue[i]: computed i control samples ago
+    v_est, y_prev = qdr[0].copy(), qr[0].copy()  # the causal velocity estimate (velocity_alpha)
 
     Q = np.zeros((N + 1, n))
     QD = np.zeros((N + 1, n))
@@ -578,7 +584,11 @@ def trial(
             if control_period and j % control_period == 0:  # the controller's sample: compute, hold, delay
                 held = None
                 kin_j = est.kinematics(y)
-                fb_new = est.mass_matrix(kin_j) @ (qddr[j] + Kv @ (qdr[j] - qd) + Kp @ (qr[j] - y))
+                v_fb = qd
+                if velocity_alpha is not None:  # the filtered backward difference of the samples
+                    v_est = velocity_alpha * v_est + (1.0 - velocity_alpha) * (y - y_prev) / (control_period * dt_eff)
+                    y_prev, v_fb = y, v_est
+                fb_new = est.mass_matrix(kin_j) @ (qddr[j] + Kv @ (qdr[j] - v_fb) + Kp @ (qr[j] - y))
                 queue = [fb_new] + queue[:-1]
                 held = queue[-1]
             qdd_j, Ahat, (y, yd, ydd_offset) = acceleration(
@@ -671,6 +681,7 @@ def run(
     torque_limit=None,
     control_period: int = 0,
     input_delay: int = 0,
+    velocity_alpha=None,
 ) -> dict:
     """A whole learning run: trials k = 0, 1, ... with u_0 = 0 (docs/model.md#4-one-trial).
 
@@ -709,6 +720,7 @@ def run(
             divergence_guard=divergence_guard, placement=placement,
             reference=reference, disturbance=disturbance,
             torque_limit=torque_limit, control_period=control_period, input_delay=input_delay,
+            velocity_alpha=velocity_alpha,
         )  # fmt: skip
         results.append(res)
         u_last = u

@@ -6,10 +6,10 @@ sets, BEA and CO, eps so wide that no trial is cut) with the options of one
 paper's ideal arm), each option alone, and ``all`` (an encoder with noise and
 quantisation, a torque limit, a digital controller with its zero-order hold and an
 input delay). Each variant is compiled (excluded from the timing, reported), warmed
-up, and timed as the best of ``repeat`` calls of one batched ILC iteration (trial
-and learning update, one trial per call on one device, as run_ilc runs a batch with
-draws); the variants run back to back in one process, so their ratios to ``off``
-(``ratio_off``) are of the same load. A trial-step is one sample of one run.
+up, and timed as the best of ``repeat`` calls of one batched ILC iteration from
+u_0 = 0 (trial and learning update, one trial per call on one device, as run_ilc
+runs a batch with draws); the calls of the variants alternate in rounds in one
+process, so their ratios to ``off`` (``ratio_off``) are of the same load. A trial-step is one sample of one run.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-__all__ = ["VARIANTS", "options", "bench_variant", "bench_real_arm", "summary"]
+__all__ = ["VARIANTS", "options", "bench_real_arm", "summary"]
 
 # the options of each variant; ``all`` is what the guard compares with ``off``
 SIGMA = 1e-4  # [rad] the encoder's noise
@@ -50,60 +50,83 @@ def options(variant: str, dt: float, T: float = 2.0 * math.pi) -> dict:
     return table[variant]
 
 
-def bench_variant(variant: str, B: int, dt: float, repeat: int = 3) -> dict:
-    """Time one batched ILC iteration of ``variant`` (see the module doc); a result row."""
-    import jax
-    import jax.numpy as jnp
+class _Variant:
+    """One variant's compiled iteration, ready to time (see :func:`bench_real_arm`)."""
 
-    import jilc
-    from jilc.engine.batch import prepare
-    from jilc.engine.iteration import batched_iteration
+    def __init__(self, variant: str, B: int, dt: float):
+        import jax
+        import jax.numpy as jnp
 
-    from .throughput import _batch
+        import jilc
+        from jilc.engine.batch import prepare
+        from jilc.engine.iteration import batched_iteration
 
-    gains, algos = _batch(B)
-    batch = prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=dt, eps=1e3, co_margin=1e3,
-                    **options(variant, dt))
-    st, p = batch.st, batch.p
-    active = jnp.ones((B,), bool)
-    trial = jnp.zeros((B,), jnp.int32) if st.draws else None
+        from .throughput import _batch
 
-    def fresh_u():
-        return tuple(jnp.zeros((st.samples, B), st.dtype) for _ in range(st.n))
-
-    t0 = time.perf_counter()
-    compiled = batched_iteration.lower(st, p, fresh_u(), active, False, trial=trial).compile()
-    compile_s = time.perf_counter() - t0
-    out = compiled(p, fresh_u(), active, False, trial=trial)
-    jax.block_until_ready(out)
-    best = math.inf
-    for k in range(repeat):
-        del out
-        u = fresh_u()
-        jax.block_until_ready(u)
+        gains, algos = _batch(B)
+        batch = prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=dt, eps=1e3, co_margin=1e3,
+                        **options(variant, dt))
+        self.variant, self.B, self.dt, self.st, self.p = variant, B, dt, batch.st, batch.p
+        self.active = jnp.ones((B,), bool)
+        self.trial = jnp.zeros((B,), jnp.int32) if self.st.draws else None
         t0 = time.perf_counter()
-        out = compiled(p, u, active, False, trial=None if trial is None else trial + k + 1)
-        jax.block_until_ready(out)
-        best = min(best, time.perf_counter() - t0)
-    stats = out[1]
-    cut = int(np.sum(np.asarray(stats.j_star) != st.N + 1))
-    if cut:
-        raise RuntimeError(f"bench: {cut} of {B} trials of variant {variant!r} were cut; the count would be wrong")
-    saturated = float(np.mean(np.asarray(stats.saturated))) / (st.N + 1) if st.actuator.limits else 0.0
-    return dict(variant=variant, batch=B, dt=dt, N=st.N, trial_steps_per_s=B * (st.N + 1) / best,
-                s_per_iteration=best, compile_s=compile_s, saturated_fraction=saturated,
-                options={k: v for k, v in options(variant, dt).items()})
+        self.compiled = batched_iteration.lower(self.st, self.p, self.fresh_u(), self.active, False,
+                                                trial=self.trial).compile()
+        self.compile_s = time.perf_counter() - t0
+        self.calls, self.best, self.stats = 0, math.inf, None
+        jax.block_until_ready(self.call())  # the warm-up
+
+    def fresh_u(self):
+        import jax.numpy as jnp
+
+        return tuple(jnp.zeros((self.st.samples, self.B), self.st.dtype) for _ in range(self.st.n))
+
+    def call(self):
+        """One iteration from u_0 = 0 (trial index = the number of calls so far)."""
+        trial = None if self.trial is None else self.trial + self.calls
+        self.calls += 1
+        out = self.compiled(self.p, self.fresh_u(), self.active, False, trial=trial)
+        self.stats = out[1]
+        return out
+
+    def timed(self) -> float:
+        import jax
+
+        u = self.fresh_u()
+        jax.block_until_ready(u)
+        del u
+        t0 = time.perf_counter()
+        jax.block_until_ready(self.call())
+        self.best = min(self.best, time.perf_counter() - t0)
+        return self.best
+
+    def row(self) -> dict:
+        st, stats = self.st, self.stats
+        cut = int(np.sum(np.asarray(stats.j_star) != st.N + 1))
+        if cut:
+            raise RuntimeError(f"bench: {cut} of {self.B} trials of variant {self.variant!r} were cut; "
+                               "the count would be wrong")
+        saturated = float(np.mean(np.asarray(stats.saturated))) / (st.N + 1) if st.actuator.limits else 0.0
+        return dict(variant=self.variant, batch=self.B, dt=self.dt, N=st.N,
+                    trial_steps_per_s=self.B * (st.N + 1) / self.best, s_per_iteration=self.best,
+                    compile_s=self.compile_s, saturated_fraction=saturated,
+                    options=dict(options(self.variant, self.dt)))
 
 
 def bench_real_arm(B: int = 1024, dt: float = 1e-3, repeat: int = 3, variants=VARIANTS) -> list:
-    """The rows of ``variants`` (``off`` first), each with its ratio to ``off``."""
-    from .throughput import _release_memory
+    """The rows of ``variants`` (``off`` first), each with its ratio to ``off``.
 
+    Every variant is compiled and warmed up first; then ``repeat`` rounds time one
+    iteration of each variant in turn (``off`` first in each round), and a variant's
+    time is its best round: a change of the machine's load during the bench falls
+    on every variant alike.
+    """
     names = ["off"] + [v for v in variants if v != "off"]
-    rows = []
-    for v in names:
-        rows.append(bench_variant(v, B, dt, repeat))
-        _release_memory()
+    built = [_Variant(v, B, dt) for v in names]
+    for _ in range(repeat):
+        for v in built:
+            v.timed()
+    rows = [v.row() for v in built]
     off = rows[0]["trial_steps_per_s"]
     for r in rows:
         r["ratio_off"] = r["trial_steps_per_s"] / off

@@ -158,8 +158,8 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
         # q' + a q'' divides again: a division with two users would leave the fusion
         v_ahead = None if ahead is None else [
             qd[i] + x for i, x in enumerate(accelerate([(ahead * x) / det for x in num], eta, ahead))]
-        qdd, v_ahead, Ahat_low, eta, extra, saturated, held = la.tie(
-            (qdd, v_ahead, Ahat_low, eta, extra, saturated, held))
+        qdd, v_ahead, Ahat_low, eta, extra, saturated = la.tie((qdd, v_ahead, Ahat_low, eta, extra, saturated))
+        held = la.tie(held)
     else:  # Cholesky: n square roots and divisions, each materialised by a tie
         A_low, rhs, Ahat_low, eta, extra, saturated, held = la.tie(
             (la.lower(A), rhs, Ahat_low, eta, extra, saturated, held))

@@ -8,8 +8,10 @@ after j*), y' and y'' come from them by the sensor's derivative filter
 
     step_j = law(e_j = q_d - y_j, e'_j = q'_d - y'_j, y''_j, Ahat(y_j))    (j < j*)
 
-to u_k(t_j), as the in-trial update does with the exact rates. One scan over the
-samples evaluates Ahat(y_j) and the law with the trial's (B,) shapes.
+to u_k(t_j), as the in-trial update does with the exact rates. Every sample's step
+depends on that sample alone, so Ahat(y_j) and the law are evaluated for all the
+samples at once (``jax.vmap`` over the sample axis of the per-sample function with
+the trial's (B,) shapes: one vectorised pass, no scan).
 """
 
 from __future__ import annotations
@@ -43,16 +45,15 @@ def update(st, p, m: Models, u, y, j_star, active) -> tuple:
     Yd, Ydd = rates(st.sensor, p.sensor, Y, st.dt_eff)
     needs = laws.needs_Ahat(st.laws)
 
-    def one(_, xs):
-        j, y_j, yd_j, ydd_j, u_j = xs
+    def one(j, y_j, yd_j, ydd_j, u_j):
         q_d, qd_d, qdd_d = signals(st, j.astype(st.dtype) * st.dt_eff)[:3]
         y_j, yd_j, ydd_j = list(y_j), list(yd_j), list(ydd_j)
         x = Stage(qdd=None, Ahat=_Ahat(st, m, y_j) if needs else None,
                   e=[q_d[i] - y_j[i] for i in range(n)], ed=[qd_d[i] - yd_j[i] for i in range(n)],
                   qdd_d=qdd_d, eta=None, extra=None, ydd=ydd_j, ahead=None, fb=None)
         learns = active & (j < j_star)
-        return None, jnp.stack(laws.update(st.laws, p.law, list(u_j), x, learns))
+        return jnp.stack(laws.update(st.laws, p.law, list(u_j), x, learns))
 
     u_rows = jnp.stack([ui[:M] for ui in u], axis=1)
-    _, new = jax.lax.scan(one, None, (jnp.arange(M, dtype=jnp.int32), Y, Yd, Ydd, u_rows))
+    new = jax.vmap(one)(jnp.arange(M, dtype=jnp.int32), Y, Yd, Ydd, u_rows)  # (N + 1, n, B)
     return tuple(jax.lax.dynamic_update_slice_in_dim(ui, new[:, i], 0, 0) for i, ui in enumerate(u))

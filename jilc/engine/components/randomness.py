@@ -2,12 +2,22 @@
 
 Each run has a key (its seed, a per-run leaf: ``Params.key``, (2, B) uint32). Trial k
 of run b draws from fold_in(key_b, k), one stream per quantity (the sensor's noise,
-the noise torque, the initial-state error, eta's amplitude), each a
-``jax.random.normal`` of a shape fixed by the run itself (N + 1 samples x n joints for
-the per-sample draws). A run's draws therefore depend on its seed, its trial index
-and its own shape only: they are the same alone, in a batch, in a sub-batch or
-resumed from a checkpoint. The draws of a trial are made before its scan
-(:func:`draw`) and the scan reads sample j's row.
+the noise torque, the initial-state error, eta's amplitude): the stream's key is
+fold_in(fold_in(key_b, k), stream) (``jax.random``). The per-trial draws (the
+initial-state error, the amplitude) are ``jax.random.normal`` of that key. The
+per-sample ones (n normals at every sample: the sensor's noise, the noise torque's
+white noise) are counter-based (:func:`sample_normals`): sample j, joint i of the
+stream is a function of the stream's key and (j, i) alone, a hash of the counter
+(j // 2) n + i keyed by the stream's two words (two rounds of Wellons' ``lowbias32``
+integer hash), two 32-bit uniforms u1 in (0, 1], u2 in [0, 1) and the Box-Muller
+pair sqrt(-2 ln u1) (cos 2 pi u2, sin 2 pi u2) for samples 2m and 2m + 1. It is
+written in the batch's layout (samples, n, B), so no transpose follows it, and costs
+a hash and half a logarithm, square root, cosine and sine per normal (threefry's
+normal costs twenty rounds per 64 bits and an erfinv: several times more,
+docs/robust.md#throughput). A run's draws therefore depend on its seed, its trial
+index and the sample and joint only: they are the same alone, in a batch, in a
+sub-batch or resumed from a checkpoint. The draws of a trial are made before its
+scan (:func:`draw`) and the scan reads sample j's row.
 """
 
 from __future__ import annotations
@@ -20,7 +30,8 @@ import numpy as np
 
 from . import q_filter
 
-__all__ = ["STREAMS", "Draws", "SampleDraw", "keys", "draw", "sample_rows", "with_amplitude"]
+__all__ = ["STREAMS", "Draws", "SampleDraw", "keys", "stream_keys", "sample_normals", "draw", "sample_rows",
+           "with_amplitude"]
 
 STREAMS = dict(noise=0, torque=1, initial=2, amplitude=3)  # fold_in(trial key, stream)
 
@@ -51,9 +62,39 @@ def _normal(trial_keys, stream: int, shape, dtype):
     return jax.vmap(lambda k: jax.random.normal(jax.random.fold_in(k, stream), shape, dtype))(trial_keys)
 
 
+def stream_keys(trial_keys, stream: int) -> jax.Array:
+    """(B, 2) uint32: fold_in(trial key, stream) of each run."""
+    return jax.vmap(lambda k: jax.random.fold_in(k, stream))(trial_keys).astype(jnp.uint32)
+
+
+def _lowbias32(x):
+    """Wellons' lowbias32 integer hash (uint32 -> uint32, a bijection)."""
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * jnp.uint32(0x846CA68B)
+    return x ^ (x >> 16)
+
+
+def sample_normals(skeys, rows: int, n: int, dtype) -> jax.Array:
+    """(rows, n, B) standard normals of the stream keys ``skeys`` (B, 2): entry (j, i, b)
+    depends on skeys[b], j and i only (see the module doc)."""
+    pairs = (rows + 1) // 2
+    c = (jnp.arange(pairs, dtype=jnp.uint32)[:, None] * jnp.uint32(n)
+         + jnp.arange(n, dtype=jnp.uint32)[None, :])[:, :, None]  # (pairs, n, 1) the pair's counter
+    k0, k1 = skeys[:, 0], skeys[:, 1]
+    h = lambda x: _lowbias32(_lowbias32(x ^ k0) + k1)  # noqa: E731  (pairs, n, B)
+    scale = 2.0 ** -32
+    u1 = (h(c * jnp.uint32(2)).astype(dtype) + 1.0) * scale  # (0, 1]
+    u2 = h(c * jnp.uint32(2) + jnp.uint32(1)).astype(dtype) * scale  # [0, 1)
+    r, a = jnp.sqrt(-2.0 * jnp.log(u1)), (2.0 * jnp.pi) * u2
+    z = jnp.stack([r * jnp.cos(a), r * jnp.sin(a)], axis=1)  # (pairs, 2, n, B): samples 2m, 2m + 1
+    return z.reshape(2 * pairs, n, -1)[:rows]
+
+
 def _per_sample(st, z, sigma) -> tuple:
-    """n arrays (samples, B): sigma_i z[:, :, i] padded to the device's samples."""
-    return tuple(jnp.pad(sigma[i] * z[:, :, i].T, ((0, st.samples - st.N - 1), (0, 0))) for i in range(st.n))
+    """n arrays (samples, B): sigma_i z[:, i] of z (samples, n, B)."""
+    return tuple(sigma[i] * z[: st.samples, i] for i in range(st.n))
 
 
 def draw(st, p, trial) -> Draws:
@@ -62,15 +103,17 @@ def draw(st, p, trial) -> Draws:
     dt = st.dtype
     noise = torque = initial = amplitude = None
     if st.sensor.noisy:
-        noise = _per_sample(st, _normal(trial_keys, STREAMS["noise"], (st.N + 1, st.n), dt), p.sensor.sigma)
+        z = sample_normals(stream_keys(trial_keys, STREAMS["noise"]), st.samples, st.n, dt)
+        noise = _per_sample(st, z, p.sensor.sigma)
     v, pv = st.variation, p.variation
     if v.torque:
         # white noise over three trial lengths, the middle one kept: the filter's start-up
         # transients stay outside the trial (the run's own shape: the same alone or in a batch)
         M = st.N + 1
-        z = jnp.moveaxis(_normal(trial_keys, STREAMS["torque"], (3 * M, st.n), dt), 0, -1)  # (3M, n, B)
+        z = sample_normals(stream_keys(trial_keys, STREAMS["torque"]), 3 * M, st.n, dt)  # (3M, n, B)
         z = q_filter.filtfilt(2, pv.torque_lowpass, z)[M: 2 * M] * pv.torque_gain  # unit variance in its band
-        torque = _per_sample(st, jnp.moveaxis(z, -1, 0), pv.torque)
+        z = jnp.pad(z, ((0, st.samples - M), (0, 0), (0, 0)))
+        torque = _per_sample(st, z, pv.torque)
     if v.initial:
         z = _normal(trial_keys, STREAMS["initial"], (st.n,), dt)
         initial = tuple(pv.initial[i] * z[:, i] for i in range(st.n))
