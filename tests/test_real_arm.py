@@ -265,6 +265,7 @@ def test_the_robust_preset_crosses_noise_limits_and_disturbances_in_one_batch():
     ("arm.control_period=0.0015", "arm.control_period: must be a positive multiple of the step"),
     ("arm.control_period=0.002 arm.input_delay=5000", "arm.input_delay: 5000 control samples of 0.00200006 s are longer than the trial T = 6.28319 s"),
     ("arm.torque_limit=urdf", "arm.torque_limit: `urdf` needs robot=urdf"),
+    ("arm.torque_rate_limit=[1,-2,1]", "arm.torque_rate_limit: must be >= 0 (inf: no limit), got -2.0"),
 ])
 def test_bad_arm_keys_are_one_line_errors_naming_the_key(override, message):
     from jilc.app.errors import ConfigError
@@ -408,3 +409,45 @@ def test_the_digital_feedback_reads_the_encoders_filtered_difference():
     np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=1e-9)
     exact = nr.run(robot, estimate, *set1, algorithm="ilc", control_period=period, input_delay=1, **opts)
     assert np.abs(exact["max_abs_error"] - ref["max_abs_error"]).max() > 1e-4  # the estimate makes a difference
+
+
+def test_the_rate_limit_keeps_each_torque_within_r_dt_of_the_last_samples():
+    """Hand-checkable: the clipped command, then the band around the previous sample's
+    torque (r dt = 0.5 and unlimited); sample 0 is free."""
+    p = actuator.ActuatorParams(tau_max=(jnp.array([1.0, 1.0]), jnp.array([jnp.inf, jnp.inf])),
+                                rate_step=(jnp.array([0.5, 0.5]), jnp.array([jnp.inf, 0.5])))
+    kind = actuator.Saturating(rate=True)
+    u, fb = [jnp.array([2.0, 0.2]), jnp.array([3.0, -3.0])], [jnp.zeros(2), jnp.zeros(2)]
+    prev = [jnp.array([0.0, 0.0]), jnp.array([1.0, 1.0])]
+    tau, beyond = actuator.command(kind, p, u, fb, prev, jnp.array([False, False]))
+    # joint 0: clip 2 -> 1, band [-0.5, 0.5] -> 0.5; 0.2 inside; joint 1: 3 free; -3 -> 1 - 0.5
+    np.testing.assert_array_equal(np.stack(tau), [[0.5, 0.2], [3.0, 0.5]])
+    np.testing.assert_array_equal(beyond, [True, True])
+    tau, beyond = actuator.command(kind, p, [jnp.array([0.3, 0.2]), jnp.array([1.2, 1.0])], fb, prev,
+                                   jnp.array([False, True]))
+    np.testing.assert_array_equal(np.stack(tau), [[0.3, 0.2], [1.2, 1.0]])
+    np.testing.assert_array_equal(beyond, [False, False])
+    tau, _ = actuator.command(kind, p, u, fb, prev, jnp.array([True, True]))  # sample 0: the limit only
+    np.testing.assert_array_equal(np.stack(tau), [[1.0, 0.2], [3.0, -3.0]])
+
+
+@pytest.mark.parametrize("timing", [{}, {"control_period": 3}], ids=["continuous", "digital"])
+def test_the_rate_limit_matches_the_numpy_reference(timing):
+    """Two trials with a binding rate limit, continuous feedback and a digital controller
+    (period 3 samples), against jilc/bench/numpy_ref.py. Low feedback gains (Kp = 4,
+    Kv = 2): with set 1's at this coarse step the continuous feedback chatters against
+    the band and rounding differences double every sample."""
+    from jilc.bench import numpy_ref as nr
+
+    robot, estimate, set1 = jilc.paper_robot(), jilc.paper_estimate(), jilc.paper_gains("set1")
+    gains = jilc.Gains(4.0 * np.eye(3), 2.0 * np.eye(3), set1[2], set1[3])
+    opts = dict(dt=4e-2, T=2.0, max_iterations=2, mu=1e-12)
+    rate = [10.0, 40.0, 10.0]  # [N m / s]: 0.4, 1.6, 0.4 N m per sample
+    eng = {"control_period": 0.04 * timing["control_period"]} if timing else {}
+    res = jilc.run_ilc(robot, estimate, gains, "ilc", torque_rate_limit=rate, **eng, **opts)
+    ref = nr.run(robot, estimate, *gains, algorithm="ilc", torque_rate_limit=rate, **timing, **opts)
+    np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=1e-9)
+    np.testing.assert_allclose(res.u[0], ref["u_last"], rtol=0, atol=1e-9 * np.abs(ref["u_last"]).max())
+    assert np.all(res.saturated_time[0] > 0)
+    free = nr.run(robot, estimate, *gains, algorithm="ilc", **timing, **opts)
+    assert np.abs(free["max_abs_error"] - ref["max_abs_error"]).max() > 1e-3  # the rate limit binds

@@ -30,7 +30,7 @@ ARGUMENT_KEYS = {
     **{k: f"arm.{k}" for k in ("torque_limit", "sensor", "sensor_sigma", "sensor_quantum", "derivative",
                                "savgol_window", "savgol_order", "derivative_cutoff", "seed", "eta_amplitude_sigma",
                                "noise_torque_sigma", "noise_torque_cutoff", "initial_error_sigma", "control_period",
-                               "input_delay", "velocity_cutoff")},
+                               "input_delay", "velocity_cutoff", "torque_rate_limit")},
     "save_trajectories": "output.trajectory_every",
     "estimate.masses": "estimate.mass_scale",  # the estimate's masses are the robot's x mass_scale
 }

@@ -348,7 +348,8 @@ def _law_kwargs(law: dict, n: int) -> dict:
 
 ARM_KEYS = ("torque_limit", "sensor", "sensor_sigma", "sensor_quantum", "derivative", "savgol_window",
             "savgol_order", "derivative_cutoff", "seed", "eta_amplitude_sigma", "noise_torque_sigma",
-            "noise_torque_cutoff", "initial_error_sigma", "control_period", "input_delay", "velocity_cutoff")
+            "noise_torque_cutoff", "initial_error_sigma", "control_period", "input_delay", "velocity_cutoff",
+            "torque_rate_limit")
 
 
 def _torque_limit(value, cfg: dict):
@@ -415,7 +416,7 @@ def _per_run_arm(kwargs: dict, conditions: list, per_condition: int, n: int) -> 
             kwargs[k] = next(o[k] for _, o in conditions if k in o)
             continue
         vals = [o.get(k, kwargs[k]) for _, o in conditions]
-        if k == "torque_limit":
+        if k in ("torque_limit", "torque_rate_limit"):
             vals = [np.full(n, np.inf) if v is None else np.broadcast_to(np.asarray(v, np.float64), (n,)) for v in vals]
         elif k in ("sensor_sigma", "sensor_quantum", "noise_torque_sigma", "initial_error_sigma"):
             vals = [np.broadcast_to(np.asarray(v, np.float64), (n,)) for v in vals]

@@ -207,6 +207,9 @@ class ArmConf:
     # [N m] |u + u_fb| per joint: a number, n numbers, null (none) or `urdf` (robot=urdf: the
     # URDF's <limit effort>)
     torque_limit: Any = _RUN["torque_limit"]
+    # [N m / s] |d tau / dt| per joint on the applied torque (each sample's within r dt of the
+    # last one's): a number, n numbers or null (none)
+    torque_rate_limit: Any = _RUN["torque_rate_limit"]
     sensor: str = _RUN["sensor"]  # exact (the state) or encoder (positions + noise, quantised)
     sensor_sigma: Any = _RUN["sensor_sigma"]  # [rad] the encoder's noise std, a number or n
     sensor_quantum: Any = _RUN["sensor_quantum"]  # [rad] the encoder's resolution (0: none)

@@ -417,6 +417,7 @@ def trial(
     control_period: int = 0,
     input_delay: int = 0,
     velocity_alpha=None,
+    torque_rate_limit=None,
 ) -> TrialResult:
     """One trial of BEA-ILC / CO-ILC / ILC, docs/model.md#4-one-trial taken literally.
 
@@ -469,6 +470,9 @@ def trial(
         the feedback (3.1) is computed at x_j and held (zero-order hold) until the
         next control sample, the torque applied from control sample c on being the
         one computed at control sample c - ``input_delay`` (zero before the first).
+      torque_rate_limit: (n,) rate limits r_i [N m / s]: at every stage of the interval
+        after sample j > 0 the (clipped) command is clipped to within r_i dt_eff of the
+        one applied at sample j - 1; None: none.
       velocity_alpha: None (the feedback of a digital controller reads the exact q'),
         or a in [0, 1): it reads the causal estimate v_c = a v_{c-1} + (1 - a)
         (y_c - y_{c-1}) / (control_period dt_eff), updated at each control sample
@@ -533,11 +537,16 @@ def trial(
         Ahat = est.mass_matrix(est.kinematics(y) if out or not share else kin)
         fb = Ahat @ (qdd_d + Kv @ (qd_d - yd) + Kp @ (q_d - y)) if held is None else held
         cmd = uj + fb if torque_limit is None else np.clip(uj + fb, -limit, limit)
+        if rate is not None and band["prev"] is not None:
+            cmd = np.clip(cmd, band["prev"] - rate * dt_eff, band["prev"] + rate * dt_eff)
+        band["last"] = cmd
         tau = cmd + (d[0] if placement == "torque" else zero)
         qdd = np.linalg.solve(A, tau - b) + (d[0] if placement == "acceleration" else zero)
         return qdd, Ahat, (y, yd, d[2] if out else zero)
 
     limit = None if torque_limit is None else np.broadcast_to(np.asarray(torque_limit, np.float64), (n,))
+    rate = None if torque_rate_limit is None else np.broadcast_to(np.asarray(torque_rate_limit, np.float64), (n,))
+    band = {"prev": None, "last": None}  # the torque applied at the last sample (rate limit); the last command
     held = None  # the digital controller's applied torque (None: continuous feedback)
     queue = [zero] * (int(input_delay) + 1)  # queue[i]: computed i control samples ago
     v_est, y_prev = qdr[0].copy(), qr[0].copy()  # the causal velocity estimate (velocity_alpha)
@@ -594,6 +603,7 @@ def trial(
             qdd_j, Ahat, (y, yd, ydd_offset) = acceleration(
                 u[j], q, qd, qr[j], qdr[j], qddr[j], d_samples[:, j]
             )
+            applied_j = band["last"]
             u_next[j] = u[j] + Ahat @ (
                 qddr[j] - (qdd_j + ydd_offset) + Lv @ (qdr[j] - yd) + Lp @ (qr[j] - y)
             )
@@ -618,6 +628,7 @@ def trial(
                 k4q = qd4
                 q = q + (h / 6.0) * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
                 qd = qd + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+            band["prev"] = applied_j
 
     # Freeze the sampled state after j* (u_next already equals u there).
     if j_star <= N:
@@ -682,6 +693,7 @@ def run(
     control_period: int = 0,
     input_delay: int = 0,
     velocity_alpha=None,
+    torque_rate_limit=None,
 ) -> dict:
     """A whole learning run: trials k = 0, 1, ... with u_0 = 0 (docs/model.md#4-one-trial).
 
@@ -720,7 +732,7 @@ def run(
             divergence_guard=divergence_guard, placement=placement,
             reference=reference, disturbance=disturbance,
             torque_limit=torque_limit, control_period=control_period, input_delay=input_delay,
-            velocity_alpha=velocity_alpha,
+            velocity_alpha=velocity_alpha, torque_rate_limit=torque_rate_limit,
         )  # fmt: skip
         results.append(res)
         u_last = u

@@ -248,6 +248,7 @@ def prepare(
     cg_maxiter: int = 200,
     law_params=None,
     torque_limit=None,
+    torque_rate_limit=None,
     sensor: str = "exact",
     sensor_sigma=0.0,
     sensor_quantum=0.0,
@@ -284,7 +285,7 @@ def prepare(
         *([] if bounds is None else [_leading(bounds[0], 1), _leading(bounds[1], 1)]),
         *_law_sizes(law, gamma_p, gamma_d, q_cutoff),
         _leading(beta, 0), _leading(weight_q, 0), _leading(weight_r, 0),
-        *(_leading(x, 1) for x in (torque_limit, sensor_sigma, sensor_quantum, noise_torque_sigma,
+        *(_leading(x, 1) for x in (torque_limit, torque_rate_limit, sensor_sigma, sensor_quantum, noise_torque_sigma,
                                     initial_error_sigma) if x is not None),
         *(_leading(x, 0) for x in (seed, eta_amplitude_sigma, derivative_cutoff, noise_torque_cutoff,
                                     input_delay, velocity_cutoff) if x is not None),
@@ -314,12 +315,12 @@ def prepare(
                                                 diagonal, dtype)
     laws, law_p = _trial_level_part(laws, law_p, B, n, beta, weight_q, weight_r, cg_tol, cg_maxiter, law_params,
                                     dtype)
-    real = _real_arm(B, n, N, T / N, dtype, torque_limit, sensor, sensor_sigma, sensor_quantum, derivative,
+    real = _real_arm(B, n, N, T / N, dtype, (torque_limit, torque_rate_limit), sensor, sensor_sigma, sensor_quantum, derivative,
                      savgol_window, savgol_order, derivative_cutoff, seed, eta_amplitude_sigma, noise_torque_sigma,
                      noise_torque_cutoff, initial_error_sigma)
     _timing_part(real, B, N, T / N, T, dtype, control_period, input_delay, velocity_cutoff)
     if any(k.trial_level for k in laws) and (real["sensor"].noisy or real["variation"].any
-                                              or real["timing"].digital or torque_limit is not None):
+                                              or real["timing"].digital or real["actuator"].limits):
         raise ValueError("law: a trial-level law (gradient, norm_optimal) runs on the ideal arm only "
                          "(sensor='exact', no draws, no torque limit, continuous feedback)")
     st = Static(
@@ -555,7 +556,7 @@ def _lowpass(cutoff, B: int, dt_eff: float, N: int, name: str, dtype: str):
     return q_filter.params(2, cut, dt_eff, dtype)
 
 
-def _real_arm(B, n, N, dt_eff, dtype, torque_limit, sensor, sensor_sigma, sensor_quantum, derivative,
+def _real_arm(B, n, N, dt_eff, dtype, limits, sensor, sensor_sigma, sensor_quantum, derivative,
               savgol_window, savgol_order, derivative_cutoff, seed, eta_amplitude_sigma, noise_torque_sigma,
               noise_torque_cutoff, initial_error_sigma) -> dict:
     """The kinds and per-run leaves of the actuator, the sensor, the trial-varying
@@ -563,12 +564,16 @@ def _real_arm(B, n, N, dt_eff, dtype, torque_limit, sensor, sensor_sigma, sensor
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     joints = lambda a: tuple(f(a[:, i]) for i in range(n))  # noqa: E731
     params, out = {}, {}
-    if torque_limit is None:
+    torque_limit, rate_limit = limits
+    if torque_limit is None and rate_limit is None:
         out["actuator"] = actuator_.Ideal()
-    else:
-        out["actuator"] = actuator_.Saturating()
+    else:  # (components/actuator.py) a rate limit r: each sample's torque within r dt_eff of the last
+        inf = np.full((B, n), np.inf)
+        out["actuator"] = actuator_.Saturating(rate=rate_limit is not None)
         params["actuator"] = actuator_.ActuatorParams(
-            tau_max=joints(_per_joint(torque_limit, B, n, "torque_limit", allow_inf=True)))
+            tau_max=joints(inf if torque_limit is None else _per_joint(torque_limit, B, n, "torque_limit", allow_inf=True)),
+            rate_step=None if rate_limit is None else joints(
+                _per_joint(rate_limit, B, n, "torque_rate_limit", allow_inf=True) * dt_eff))
     if sensor not in ("exact", "encoder"):
         raise ValueError(f"sensor: unknown name {sensor!r}; expected one of ['exact', 'encoder']")
     sigma = _per_joint(sensor_sigma, B, n, "sensor_sigma")

@@ -49,6 +49,7 @@ class Carry(NamedTuple):
     box: Excursion  # outside the CO box
     saturated: jax.Array | None = None  # (B,) int32 measured samples with a command beyond its limit
     hold: object = None  # a digital controller's state (components/timing.py Hold), else None
+    tau: tuple | None = None  # n x (B,) the torque applied at the last sample (a rate-limited actuator)
 
     @property
     def alive(self) -> jax.Array:

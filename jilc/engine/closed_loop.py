@@ -71,6 +71,7 @@ class Stage(NamedTuple):
     fb: list  # n x (B,) the feedback torque (3.1) (what a recording reads; otherwise unused)
     saturated: object = None  # (B,) bool: some joint's command beyond its limit (a saturating actuator)
     held: object = None  # a digital controller's torque slots after this stage's control sample
+    tau: object = None  # n x (B,) the applied joint torque (a rate-limited actuator's next band centre)
 
 
 def _inertias(st, m: Models, q, qd, y, trig, trig_hat) -> tuple:
@@ -87,7 +88,7 @@ def _inertias(st, m: Models, q, qd, y, trig, trig_hat) -> tuple:
 
 
 def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=None, ahead=None, w=None,
-          hold=None, fb_fixed=None, yd_fb=None) -> Stage:
+          hold=None, fb_fixed=None, yd_fb=None, rate=None) -> Stage:
     """The closed loop at one stage: true q'' under u_k(t_j) + feedback (3.1) + disturbance
     (3.7); also Ahat(y).
 
@@ -110,6 +111,8 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
       fb_fixed: the held feedback torque of a digital controller (then (3.1) is not
         evaluated at this stage).
       yd_fb: the velocity the feedback reads instead of y' (a digital controller's estimate).
+      rate: a rate-limited actuator's (torque applied at the previous sample, (B,) runs
+        at sample 0) (:func:`jilc.engine.components.actuator.command`); None: no band.
 
     Returns:
       :class:`Stage`. With ``st.tie`` the stage is one multi-output fusion: kinematics,
@@ -138,7 +141,8 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
     torque = plant_.placed(st.plant, d, TORQUE, eta)
     if w is not None and w.torque is not None:  # the trial's noise torque, after the actuator
         torque = w.torque if torque is None else [torque[i] + w.torque[i] for i in range(n)]
-    tau, saturated = actuator_.command(st.actuator, p.actuator, u_j, fb)  # u_k(t_j) + u_fb at the joints
+    tau, saturated = actuator_.command(st.actuator, p.actuator, u_j, fb, *(rate or ()))  # u_k(t_j) + u_fb
+    applied = tau if rate is not None and st.actuator.rate else None
     if torque is None:
         rhs = [tau[i] - bias[i] - fric[i] for i in range(n)]  # (2.1)
     else:
@@ -159,17 +163,17 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
         v_ahead = None if ahead is None else [
             qd[i] + x for i, x in enumerate(accelerate([(ahead * x) / det for x in num], eta, ahead))]
         qdd, v_ahead, Ahat_low, eta, extra, saturated = la.tie((qdd, v_ahead, Ahat_low, eta, extra, saturated))
-        held = la.tie(held)
+        held, applied = la.tie((held, applied))
     else:  # Cholesky: n square roots and divisions, each materialised by a tie
-        A_low, rhs, Ahat_low, eta, extra, saturated, held = la.tie(
-            (la.lower(A), rhs, Ahat_low, eta, extra, saturated, held))
+        A_low, rhs, Ahat_low, eta, extra, saturated, held, applied = la.tie(
+            (la.lower(A), rhs, Ahat_low, eta, extra, saturated, held, applied))
         qdd, v_ahead = la.tie(accelerate(la.spd_solve(la.symmetric(A_low), rhs), eta)), None
     Ahat = la.symmetric(Ahat_low) if keep_Ahat else None
     ydd = qdd if ydd_offset is None else [qdd[i] + ydd_offset[i] for i in range(n)]
-    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead, fb, saturated, held)
+    return Stage(qdd, Ahat, e, ed, qdd_d, eta, extra, ydd, v_ahead, fb, saturated, held, applied)
 
 
-def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None, fb=None):
+def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None, fb=None, rate=None):
     """One RK4 step of h = dt / substeps of the closed loop with u_k(t_j) held.
 
     ``sig`` are the signals at the step's start, middle and end; ``qdd`` the first
@@ -182,7 +186,7 @@ def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None, f
 
     def field(i, y, eta):
         out = stage(st, p, m, u_j, sig[which[i]], list(y[0]), list(y[1]), eta=eta if i == 2 else None, w=w,
-                    fb_fixed=fb)
+                    fb_fixed=fb, rate=rate)
         return (y[1], out.qdd), out.eta
 
     h = st.dt_eff / st.substeps
@@ -192,7 +196,7 @@ def rk4_substep(st, p, m: Models, u_j, sig, q, qd, qdd=None, qd2=None, w=None, f
     return list(q), list(qd)
 
 
-def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None, fb=None):
+def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None, fb=None, rate=None):
     """``substeps`` RK4 steps from t_j = ``t`` (ZOH of u_k(t_j)) to t_{j+1}; ``qdd`` = q''_j
     and ``qd2`` = q'_j + h/2 q''_j (h = dt / substeps) when the caller has them.
 
@@ -203,14 +207,14 @@ def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None, fb=None
     if st.substeps <= UNROLL_SUBSTEPS:
         for s in range(st.substeps):
             q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, *((qdd, qd2) if s == 0 else (None, None)),
-                                w=w, fb=fb)
+                                w=w, fb=fb, rate=rate)
         return q, qd
-    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd, qd2, w=w, fb=fb)
+    q, qd = rk4_substep(st, p, m, u_j, sig[:3], q, qd, qdd, qd2, w=w, fb=fb, rate=rate)
     h = st.dt_eff / st.substeps
 
     def substep(s, state):
         sig_s = stage_signals(st, t + s.astype(st.dtype) * h, 1)
-        q_s, qd_s = rk4_substep(st, p, m, u_j, sig_s, state[0], state[1], w=w, fb=fb)
+        q_s, qd_s = rk4_substep(st, p, m, u_j, sig_s, state[0], state[1], w=w, fb=fb, rate=rate)
         return tuple(q_s), tuple(qd_s)
 
     q, qd = jax.lax.fori_loop(1, st.substeps, substep, (tuple(q), tuple(qd)))

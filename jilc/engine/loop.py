@@ -94,6 +94,9 @@ def run_ilc(robot: Robot, estimate: Robot, gains: Gains, algorithm, **options) -
       cg_maxiter: the most conjugate-gradient steps, >= 1.
       law_params: registered laws' own per-run parameters, ``{law name: value}``
         (:meth:`jilc.engine.components.LearningLaw.params` reads each value).
+      torque_rate_limit: per-joint limits [N m / s] on the rate of the applied torque
+        (each sample's torque within r_i dt of the previous sample's; inf: none), (n,)
+        or (B, n); None: none (docs/robust.md).
       torque_limit: per-joint limits [N m] on the command u + u_fb, (n,) or (B, n),
         inf where unlimited; None (default): an ideal actuator (docs/robust.md).
       sensor: "exact" (default, the simulation's state) or "encoder" (positions

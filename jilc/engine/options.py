@@ -69,6 +69,8 @@ class RunOptions:
     law_params: dict | None = _batch(None, "registered laws' own per-run parameters, by law name")
     # --- the real arm (docs/robust.md) ---
     torque_limit: float | np.ndarray | None = _batch(None, "per-joint |tau| limit [N m] on u + u_fb, (n,) or (B, n); None: none")
+    torque_rate_limit: float | np.ndarray | None = _batch(
+        None, "per-joint |d tau / dt| limit [N m / s] on the applied torque, (n,) or (B, n); None: none")
     sensor: str = _batch("exact", "exact (the state) or encoder (positions + noise, quantised)")
     sensor_sigma: float | np.ndarray = _batch(0.0, "the encoder's noise std [rad], scalar, (n,) or (B, n)")
     sensor_quantum: float | np.ndarray = _batch(0.0, "the encoder's resolution [rad] (0: none), scalar, (n,) or (B, n)")

@@ -70,6 +70,7 @@ def initial_carry(st, active, initial=None) -> Carry:
         saturated=jnp.zeros((B,), jnp.int32) if st.actuator.limits else None,
         hold=timing.initial(st.timing, q0, [jnp.broadcast_to(qd_d0[i], (B,)) for i in range(n)])
         if st.timing.digital else None,
+        tau=tuple(jnp.zeros((B,), st.dtype) for _ in range(n)) if st.actuator.rate else None,
     )
 
 
@@ -127,9 +128,10 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
             velocity = timing.velocity(st.timing, p.timing, c.hold, y, control, st.dt_eff)
             yd_fb = list(velocity[0])
         hold = lambda fb: timing.push(st.timing, p.timing, c.hold, fb, control)  # noqa: E731
+    rate = (list(c.tau), j == 0) if st.actuator.rate else None  # the rate band around the last sample's torque
     with jax.named_scope("closed_loop"):
         x = stage(st, p, m, u_j, sig[0], list(c.q), list(c.qd), keep_Ahat=laws.needs_Ahat(st.laws), extra=norm_e,
-                  ahead=0.5 * (st.dt_eff / st.substeps), w=w, hold=hold, yd_fb=yd_fb)
+                  ahead=0.5 * (st.dt_eff / st.substeps), w=w, hold=hold, yd_fb=yd_fb, rate=rate)
     obs = observe(p.stop, y, x.e, x.extra)
     with jax.named_scope("stop_rule"):
         cut, diverged, joint = stop_check(st, p, obs, c.q, c.qd, x.qdd, alive)
@@ -149,7 +151,7 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
         u_next = laws.update(st.laws, p.law, u_j, x, learns)  # each run's law, by its code
     with jax.named_scope("integrate"):
         q_new, qd_new = advance(st, p, m, u_j, sig, list(c.q), list(c.qd), x.qdd, t, x.ahead, w=w,
-                                fb=x.fb if st.timing.digital else None)
+                                fb=x.fb if st.timing.digital else None, rate=rate)
     with jax.named_scope("carry"):
         c = Carry(
             q=tuple(jnp.where(learns, q_new[i], c.q[i]) for i in range(n)),  # frozen after j*
@@ -160,6 +162,7 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
             hold=None if hold is None else timing.Hold(
                 slots=x.held, y_prev=None if velocity is None else velocity[1],
                 v=None if velocity is None else velocity[0]),
+            tau=None if rate is None else tuple(x.tau),
         )
         if st.tie:  # what the sample emits, in three more fusions of at most 7 outputs (one
             # fusion of all of them, of two dtypes, compiles to scalar code; these vectorise)
