@@ -27,7 +27,8 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
   ladder.enabled=true`` (the parsimony ladder, docs/calibration.md);
 * ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``;
 * ``stepwise``: ``docs/results/mujoco_ur5.json``, written by ``python -m jilc.stepwise +experiment=mujoco_ur5``;
-* ``robust``: ``docs/results/robust.json``, the ``summary.json`` of ``python -m jilc +experiment=robust``.
+* ``robust``: ``docs/results/robust.json``, the ``summary.json`` of ``python -m jilc +experiment=robust``;
+* ``realarm``: ``docs/results/bench_realarm.json``, ``python -m jilc.bench --real-arm`` before and after.
 
 The same module adds ``notebooks/explore.ipynb`` (outside ``docs/``) to the site, where
 mkdocs-jupyter renders it as a page.
@@ -482,10 +483,18 @@ def robust_source() -> dict:
             "tail": robust.TAIL, "factor": robust.FACTOR}
 
 
+def realarm_source() -> dict:
+    """``docs/results/bench_realarm.json``: ``python -m jilc.bench --real-arm`` before and
+    after the real arm's throughput changes (docs/robust.md#throughput)."""
+    from jilc.bench import realarm
+
+    return realarm.page(_read(RESULTS / "bench_realarm.json"))
+
+
 SOURCES = {"user": user_source, "bench": bench_source, "tuning": tuning_source, "paper": paper_source,
            "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source,
            "stepwise": stepwise_source,
-           "robust": robust_source}
+           "robust": robust_source, "realarm": realarm_source}
 
 
 @lru_cache(maxsize=None)

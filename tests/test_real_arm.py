@@ -451,3 +451,27 @@ def test_the_rate_limit_matches_the_numpy_reference(timing):
     assert np.all(res.saturated_time[0] > 0)
     free = nr.run(robot, estimate, *gains, algorithm="ilc", **timing, **opts)
     assert np.abs(free["max_abs_error"] - ref["max_abs_error"]).max() > 1e-3  # the rate limit binds
+
+
+def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_shows_it():
+    """docs/results/bench_realarm.json (docs/robust.md#throughput): ``after`` has every
+    variant of one run at batch 1024, ``before`` off and all; the page's ratios and its
+    verdict on the 70 % guard are the file's."""
+    import json
+    from pathlib import Path
+
+    from jilc.bench import realarm
+
+    record = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_realarm.json").read_text())
+    after, before = record["after"]["real_arm"], record["before"]["real_arm"]
+    assert [r["variant"] for r in after] == list(realarm.VARIANTS)
+    assert [r["variant"] for r in before] == ["off", "all"]
+    for rows in (after, before):
+        assert {r["batch"] for r in rows} == {1024} and rows[0]["ratio_off"] == 1.0
+        for r in rows:
+            assert r["ratio_off"] == pytest.approx(r["trial_steps_per_s"] / rows[0]["trial_steps_per_s"])
+    page = realarm.page(record)
+    by = {r["variant"]: r for r in after}
+    assert page["after"]["ratio"] == by["all"]["ratio_off"] and page["before"]["ratio"] == before[1]["ratio_off"]
+    assert page["meets"] == ("meets" if by["all"]["ratio_off"] >= 0.7 else "does not meet")
+    assert by["torque_limit"]["saturated_fraction"] > 0 and by["all"]["saturated_fraction"] > 0

@@ -174,3 +174,28 @@ def main(argv=None) -> int:
         atomic_write_text(args.out, text + "\n")
     print(text if args.json else json.dumps(out, indent=1))
     return 0
+
+
+GUARD = 0.7  # the issue's guard: all options on >= 70 % of off's throughput (same run)
+LABELS = dict(off="every option off (the paper's arm)", encoder="encoder, σ = 0 (positions only; the update after the trial)",
+              noise="encoder, σ = 1e-4 rad", quantisation="encoder, δ = 1e-5 rad",
+              torque_limit="torque limit (1, 4, 1) N m", zoh="digital controller, period 2 steps (ZOH)",
+              delay="digital controller, period 2 steps, delay 1", all="all of them (noise, δ, limit, ZOH, delay)")
+
+
+def table(rows: list) -> str:
+    """The markdown table of bench rows: variant, trial-steps/s, × off, compile."""
+    lines = ["| variant | trial-steps/s | × off | compile [s] |", "|---|---|---|---|"]
+    for r in rows:
+        mantissa, exponent = f"{r['trial_steps_per_s']:.2e}".split("e")
+        lines.append(f"| {LABELS.get(r['variant'], r['variant'])} | {mantissa}e{int(exponent)} | "
+                     f"{r['ratio_off']:.2f} | {r['compile_s']:.1f} |")
+    return "\n".join(lines)
+
+
+def page(record: dict) -> dict:
+    """What docs/robust.md renders of docs/results/bench_realarm.json (``before``: the
+    bench at the commit before the changes, ``after``: at the commit of ``meta``)."""
+    before, after = summary(record["before"]["real_arm"]), summary(record["after"]["real_arm"])
+    return dict(meta=record["meta"], before=before, after=after, table=table(record["after"]["real_arm"]),
+                guard=GUARD, meets="meets" if after["ratio"] >= GUARD else "does not meet")
