@@ -19,7 +19,7 @@ FIELDS = dataclasses.fields(RunOptions)
 
 
 def test_every_option_has_a_default_and_a_one_line_doc():
-    assert len(FIELDS) == 49  # 27, the trial-level laws' 6 (docs/laws.md) and the real arm's 16 (docs/robust.md)
+    assert len(FIELDS) == 50  # 27, the trial-level laws' 6 (docs/laws.md) and the real arm's 17 (docs/robust.md)
     for f in FIELDS:
         assert f.default is not dataclasses.MISSING, f.name
         doc = f.metadata["doc"]
