@@ -7,13 +7,13 @@ fold_in(fold_in(key_b, k), stream) (``jax.random``). The per-trial draws (the
 initial-state error, the amplitude) are ``jax.random.normal`` of that key. The
 per-sample ones (n normals at every sample: the sensor's noise, the noise torque's
 white noise) are counter-based (:func:`sample_normals`): sample j, joint i of the
-stream is a function of the stream's key and (j, i) alone, a hash of the counter
-(j // 2) n + i keyed by the stream's two words (two rounds of Wellons' ``lowbias32``
-integer hash), two 32-bit uniforms u1 in (0, 1], u2 in [0, 1) and the Box-Muller
-pair sqrt(-2 ln u1) (cos 2 pi u2, sin 2 pi u2) for samples 2m and 2m + 1. It is
-written in the batch's layout (samples, n, B), so no transpose follows it, and costs
-a hash and half a logarithm, square root, cosine and sine per normal (threefry's
-normal costs twenty rounds per 64 bits and an erfinv: several times more,
+stream is a function of the stream's key and (j, i) alone. With c = (j // 2) n + i,
+the hashes of 2c and 2c + 1 keyed by the stream's two words (two rounds of Wellons'
+``lowbias32`` integer hash) give two 32-bit uniforms u1 in (0, 1], u2 in [0, 1), and
+the Box-Muller pair sqrt(-2 ln u1) (cos 2 pi u2, sin 2 pi u2) is samples 2m and
+2m + 1 (m = j // 2). It is written in the batch's layout (samples, n, B), so no
+transpose follows it, and costs a hash and half a logarithm, square root, cosine and
+sine per normal (threefry's normal: twenty rounds per 64 bits and an erfinv;
 docs/robust.md#throughput). A run's draws therefore depend on its seed, its trial
 index and the sample and joint only: they are the same alone, in a batch, in a
 sub-batch or resumed from a checkpoint. The draws of a trial are made before its
