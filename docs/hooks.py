@@ -28,7 +28,8 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
 * ``identification``: ``docs/results/identification/*.json``, written by ``python -m jilc.identify``;
 * ``stepwise``: ``docs/results/mujoco_ur5.json``, written by ``python -m jilc.stepwise +experiment=mujoco_ur5``;
 * ``robust``: ``docs/results/robust.json``, the ``summary.json`` of ``python -m jilc +experiment=robust``;
-* ``realarm``: ``docs/results/bench_realarm.json``, ``python -m jilc.bench --real-arm`` before and after.
+* ``realarm``: ``docs/results/bench_realarm.json``, ``python -m jilc.bench --real-arm`` before and after;
+* ``tuning_limited``: ``docs/tuning_limited.json``, ``python -m jilc.tune grid=kp_lp`` under a torque limit and noise.
 
 The same module adds ``notebooks/explore.ipynb`` (outside ``docs/``) to the site, where
 mkdocs-jupyter renders it as a page.
@@ -483,6 +484,13 @@ def robust_source() -> dict:
             "tail": robust.TAIL, "factor": robust.FACTOR}
 
 
+def tuning_limited_source() -> dict:
+    """``docs/tuning_limited.json``: ``python -m jilc.tune grid=kp_lp`` under a binding
+    torque limit and encoder noise (docs/robust.md#the-tuner)."""
+    t = _read(ROOT / "docs" / "tuning_limited.json")
+    return {**t, "tables": tuning_tables(t)}
+
+
 def realarm_source() -> dict:
     """``docs/results/bench_realarm.json``: ``python -m jilc.bench --real-arm`` before and
     after the real arm's throughput changes (docs/robust.md#throughput)."""
@@ -494,7 +502,7 @@ def realarm_source() -> dict:
 SOURCES = {"user": user_source, "bench": bench_source, "tuning": tuning_source, "paper": paper_source,
            "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source,
            "stepwise": stepwise_source,
-           "robust": robust_source, "realarm": realarm_source}
+           "robust": robust_source, "realarm": realarm_source, "tuning_limited": tuning_limited_source}
 
 
 @lru_cache(maxsize=None)

@@ -475,3 +475,22 @@ def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_sho
     assert page["after"]["ratio"] == by["all"]["ratio_off"] and page["before"]["ratio"] == before[1]["ratio_off"]
     assert page["meets"] == ("meets" if by["all"]["ratio_off"] >= 0.7 else "does not meet")
     assert by["torque_limit"]["saturated_fraction"] > 0 and by["all"]["saturated_fraction"] > 0
+
+
+def test_the_committed_tuning_under_limits_ran_with_them_and_its_limit_binds():
+    """docs/tuning_limited.json (docs/robust.md#the-tuner): the tuning ran with the torque
+    limit and the encoder's noise, its verdict has set 3, the grid's best and the tuned
+    set for BEA and CO, and its limit clips set 3's BEA trials on the file's model."""
+    import json
+    from pathlib import Path
+
+    t = json.loads((Path(__file__).resolve().parents[1] / "docs" / "tuning_limited.json").read_text())
+    arm = t["config"]["arm"]
+    assert arm["sensor"] == "encoder" and arm["sensor_sigma"] > 0 and arm["torque_limit"] is not None
+    assert {(v["set"], v["algorithm"]) for v in t["verdict"]} == {
+        (s, a) for a in ("bea", "co") for s in ("set3", f"grid_{a}", "tuned")}
+    robot, estimate, kw = jilc.calibrated_model()
+    res = jilc.run_ilc(robot, estimate, jilc.paper_gains("set3"), "bea",
+                       **{**kw, "dt": 2e-3, "max_iterations": 3, "torque_limit": arm["torque_limit"],
+                          "sensor": "encoder", "sensor_sigma": arm["sensor_sigma"], "seed": arm["seed"]})
+    assert np.nansum(res.saturated_time) > 0
