@@ -30,7 +30,9 @@ The sources, each a committed file (``docs/results/README.md`` says how each was
 * ``mjx``: ``docs/results/bench_mjx.json``, the JSON line of ``python -m jilc.bench --mjx ... --json``;
 * ``robust``: ``docs/results/robust.json``, the ``summary.json`` of ``python -m jilc +experiment=robust``;
 * ``laws``: ``docs/results/laws.json``, ``python -m jilc.results.laws`` of the ``summary.json`` of
-  ``python -m jilc +experiment=laws``.
+  ``python -m jilc +experiment=laws``;
+* ``realarm``: ``docs/results/bench_realarm.json``, ``python -m jilc.bench --real-arm`` before and after;
+* ``tuning_limited``: ``docs/tuning_limited.json``, ``python -m jilc.tune grid=kp_lp`` under a torque limit and noise.
 
 The same module adds ``notebooks/explore.ipynb`` (outside ``docs/``) to the site, where
 mkdocs-jupyter renders it as a page.
@@ -517,10 +519,25 @@ def laws_source() -> dict:
             "cg_residual_max": max(res) if res else float("nan")}
 
 
+def tuning_limited_source() -> dict:
+    """``docs/tuning_limited.json``: ``python -m jilc.tune grid=kp_lp`` under a binding
+    torque limit and encoder noise (docs/robust.md#the-tuner)."""
+    t = _read(ROOT / "docs" / "tuning_limited.json")
+    return {**t, "tables": tuning_tables(t)}
+
+
+def realarm_source() -> dict:
+    """``docs/results/bench_realarm.json``: ``python -m jilc.bench --real-arm`` before and
+    after the real arm's throughput changes (docs/robust.md#throughput)."""
+    from jilc.bench import realarm
+
+    return realarm.page(_read(RESULTS / "bench_realarm.json"))
+
+
 SOURCES = {"user": user_source, "bench": bench_source, "tuning": tuning_source, "paper": paper_source,
            "calibration": calibration_source, "identification": identification_source, "jobs": jobs_source,
-           "stepwise": stepwise_source, "mjx": mjx_source,
-           "robust": robust_source, "laws": laws_source}
+           "stepwise": stepwise_source, "mjx": mjx_source, "robust": robust_source, "laws": laws_source,
+           "realarm": realarm_source, "tuning_limited": tuning_limited_source}
 
 
 @lru_cache(maxsize=None)

@@ -265,6 +265,7 @@ def test_the_robust_preset_crosses_noise_limits_and_disturbances_in_one_batch():
     ("arm.control_period=0.0015", "arm.control_period: must be a positive multiple of the step"),
     ("arm.control_period=0.002 arm.input_delay=5000", "arm.input_delay: 5000 control samples of 0.00200006 s are longer than the trial T = 6.28319 s"),
     ("arm.torque_limit=urdf", "arm.torque_limit: `urdf` needs robot=urdf"),
+    ("arm.torque_rate_limit=[1,-2,1]", "arm.torque_rate_limit: must be >= 0 (inf: no limit), got -2.0"),
 ])
 def test_bad_arm_keys_are_one_line_errors_naming_the_key(override, message):
     from jilc.app.errors import ConfigError
@@ -339,3 +340,157 @@ def test_saturation_runs_pipelined_with_the_results_of_one_trial_per_call(model)
     assert np.all(single.saturated_time > 0)
     np.testing.assert_allclose(piped.saturated_time, single.saturated_time, rtol=0, atol=1e-12)
     _same(piped, 0, single, 0)
+
+
+def test_the_per_sample_normals_are_gaussian_and_depend_on_the_key_sample_and_joint_only():
+    """randomness.sample_normals: entry (j, i, b) is a function of run b's stream key, j
+    and i alone (the same for any number of rows and beside any other run), and the
+    draws are standard normal (Kolmogorov-Smirnov against scipy.stats.norm)."""
+    import scipy.stats
+
+    normals = jax.jit(randomness.sample_normals, static_argnums=(1, 2, 3))
+    with jax.enable_x64(True):
+        k = jnp.asarray([[1, 2], [3, 4], [5, 6]], jnp.uint32)
+        z = np.asarray(normals(k, 9, 3, jnp.float64))  # (9, 3, 3)
+        longer = np.asarray(normals(k[::-1], 12, 3, jnp.float64))[:9, :, ::-1]
+        big = np.asarray(normals(k[:1], 20000, 2, jnp.float64))[:, :, 0]
+    assert z.shape == (9, 3, 3) and np.array_equal(z, longer)
+    for i in range(2):  # each joint, and the even and odd samples (cos and sin of a pair)
+        assert scipy.stats.kstest(big[:, i], "norm").pvalue > 0.01
+        assert scipy.stats.kstest(big[i::2].ravel(), "norm").pvalue > 0.01
+    assert abs(np.corrcoef(big[0::2, 0], big[1::2, 0])[0, 1]) < 4 / np.sqrt(10000)  # the pair's two
+
+
+def test_the_real_arm_bench_times_every_option_off_and_on_in_one_run():
+    """python -m jilc.bench --real-arm's rows (timings are not asserted): off first, the
+    ratio of each variant to it, the limit binding, and the summary's ratio."""
+    from jilc.bench.realarm import bench_real_arm, options, summary
+
+    with jax.enable_x64(True):
+        rows = bench_real_arm(2, 0.01, repeat=1, variants=["all"])
+    assert [r["variant"] for r in rows] == ["off", "all"] and rows[0]["ratio_off"] == 1.0
+    assert set(rows[1]["options"]) == {"sensor", "sensor_sigma", "sensor_quantum", "torque_limit",
+                                       "control_period", "input_delay"}
+    assert rows[1]["saturated_fraction"] > 0 and rows[0]["saturated_fraction"] == 0
+    s = summary(rows)
+    assert s["ratio"] == rows[1]["trial_steps_per_s"] / rows[0]["trial_steps_per_s"]
+    assert options("zoh", 0.1)["control_period"] == pytest.approx(2 * 2 * np.pi / 63)  # 2 steps of T / N
+
+
+def test_the_digital_feedback_reads_the_encoders_filtered_difference():
+    """An encoder (sigma = 0: exact positions) with a digital controller: the feedback's
+    velocity is the causal v_c = a v_{c-1} + (1 - a)(y_c - y_{c-1}) / T_c, a =
+    exp(-2 pi f_v T_c): the component against scipy.signal.lfilter on the same samples,
+    and a trial against the NumPy reference with the same estimate."""
+    from jilc.bench import numpy_ref as nr
+    from jilc.engine.components import timing
+
+    rng = np.random.default_rng(0)
+    y, Tc, a, v0 = rng.normal(size=(12, 2)), 0.05, 0.6, np.array([0.3, -0.2])
+    kind = timing.Digital(period=1, estimate_velocity=True)
+    h = timing.initial(kind, [jnp.asarray(y[0, i:i + 1]) for i in range(2)], [jnp.asarray(v0[i:i + 1]) for i in range(2)])
+    p = timing.TimingParams(delay=jnp.zeros(1, jnp.int32), alpha=jnp.asarray([a]))
+    v = []
+    for j in range(1, 12):
+        est, y_prev = timing.velocity(kind, p, h, [jnp.asarray(y[j, i:i + 1]) for i in range(2)], True, Tc)
+        h = h._replace(v=est, y_prev=y_prev)
+        v.append(np.concatenate(est))
+    ref = scipy.signal.lfilter([(1 - a) / Tc], [1, -a], np.diff(y, axis=0), axis=0, zi=a * v0[None, :])[0]
+    np.testing.assert_allclose(np.stack(v), ref, rtol=1e-12)
+
+    robot, estimate, set1 = jilc.paper_robot(), jilc.paper_estimate(), jilc.paper_gains("set1")
+    opts = dict(dt=4e-2, T=2.0, max_iterations=1, mu=1e-12)
+    f_v, period = 2.0, 3
+    res = jilc.run_ilc(robot, estimate, set1, "ilc", sensor="encoder", control_period=period * 0.04,
+                       input_delay=1, velocity_cutoff=f_v, **opts)
+    alpha = np.exp(-2 * np.pi * f_v * period * 0.04)
+    ref = nr.run(robot, estimate, *set1, algorithm="ilc", control_period=period, input_delay=1,
+                 velocity_alpha=alpha, **opts)
+    np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=1e-9)
+    exact = nr.run(robot, estimate, *set1, algorithm="ilc", control_period=period, input_delay=1, **opts)
+    assert np.abs(exact["max_abs_error"] - ref["max_abs_error"]).max() > 1e-4  # the estimate makes a difference
+
+
+def test_the_rate_limit_keeps_each_torque_within_r_dt_of_the_last_samples():
+    """Hand-checkable: the clipped command, then the band around the previous sample's
+    torque (r dt = 0.5 and unlimited); sample 0 is free."""
+    p = actuator.ActuatorParams(tau_max=(jnp.array([1.0, 1.0]), jnp.array([jnp.inf, jnp.inf])),
+                                rate_step=(jnp.array([0.5, 0.5]), jnp.array([jnp.inf, 0.5])))
+    kind = actuator.Saturating(rate=True)
+    u, fb = [jnp.array([2.0, 0.2]), jnp.array([3.0, -3.0])], [jnp.zeros(2), jnp.zeros(2)]
+    prev = [jnp.array([0.0, 0.0]), jnp.array([1.0, 1.0])]
+    tau, beyond = actuator.command(kind, p, u, fb, prev, jnp.array([False, False]))
+    # joint 0: clip 2 -> 1, band [-0.5, 0.5] -> 0.5; 0.2 inside; joint 1: 3 free; -3 -> 1 - 0.5
+    np.testing.assert_array_equal(np.stack(tau), [[0.5, 0.2], [3.0, 0.5]])
+    np.testing.assert_array_equal(beyond, [True, True])
+    tau, beyond = actuator.command(kind, p, [jnp.array([0.3, 0.2]), jnp.array([1.2, 1.0])], fb, prev,
+                                   jnp.array([False, True]))
+    np.testing.assert_array_equal(np.stack(tau), [[0.3, 0.2], [1.2, 1.0]])
+    np.testing.assert_array_equal(beyond, [False, False])
+    tau, _ = actuator.command(kind, p, u, fb, prev, jnp.array([True, True]))  # sample 0: the limit only
+    np.testing.assert_array_equal(np.stack(tau), [[1.0, 0.2], [3.0, -3.0]])
+
+
+@pytest.mark.parametrize("timing", [{}, {"control_period": 3}], ids=["continuous", "digital"])
+def test_the_rate_limit_matches_the_numpy_reference(timing):
+    """Two trials with a binding rate limit, continuous feedback and a digital controller
+    (period 3 samples), against jilc/bench/numpy_ref.py. Low feedback gains (Kp = 4,
+    Kv = 2): with set 1's at this coarse step the continuous feedback chatters against
+    the band and rounding differences double every sample."""
+    from jilc.bench import numpy_ref as nr
+
+    robot, estimate, set1 = jilc.paper_robot(), jilc.paper_estimate(), jilc.paper_gains("set1")
+    gains = jilc.Gains(4.0 * np.eye(3), 2.0 * np.eye(3), set1[2], set1[3])
+    opts = dict(dt=4e-2, T=2.0, max_iterations=2, mu=1e-12)
+    rate = [10.0, 40.0, 10.0]  # [N m / s]: 0.4, 1.6, 0.4 N m per sample
+    eng = {"control_period": 0.04 * timing["control_period"]} if timing else {}
+    res = jilc.run_ilc(robot, estimate, gains, "ilc", torque_rate_limit=rate, **eng, **opts)
+    ref = nr.run(robot, estimate, *gains, algorithm="ilc", torque_rate_limit=rate, **timing, **opts)
+    np.testing.assert_allclose(res.max_abs_error[0], ref["max_abs_error"], rtol=1e-9)
+    np.testing.assert_allclose(res.u[0], ref["u_last"], rtol=0, atol=1e-9 * np.abs(ref["u_last"]).max())
+    assert np.all(res.saturated_time[0] > 0)
+    free = nr.run(robot, estimate, *gains, algorithm="ilc", **timing, **opts)
+    assert np.abs(free["max_abs_error"] - ref["max_abs_error"]).max() > 1e-3  # the rate limit binds
+
+
+def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_shows_it():
+    """docs/results/bench_realarm.json (docs/robust.md#throughput): ``after`` has every
+    variant of one run at batch 1024, ``before`` off and all; the page's ratios and its
+    verdict on the 70 % guard are the file's."""
+    import json
+    from pathlib import Path
+
+    from jilc.bench import realarm
+
+    record = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_realarm.json").read_text())
+    after, before = record["after"]["real_arm"], record["before"]["real_arm"]
+    assert [r["variant"] for r in after] == list(realarm.VARIANTS)
+    assert [r["variant"] for r in before] == ["off", "all"]
+    for rows in (after, before):
+        assert {r["batch"] for r in rows} == {1024} and rows[0]["ratio_off"] == 1.0
+        for r in rows:
+            assert r["ratio_off"] == pytest.approx(r["trial_steps_per_s"] / rows[0]["trial_steps_per_s"])
+    page = realarm.page(record)
+    by = {r["variant"]: r for r in after}
+    assert page["after"]["ratio"] == by["all"]["ratio_off"] and page["before"]["ratio"] == before[1]["ratio_off"]
+    assert page["meets"] == ("meets" if by["all"]["ratio_off"] >= 0.7 else "does not meet")
+    assert by["torque_limit"]["saturated_fraction"] > 0 and by["all"]["saturated_fraction"] > 0
+
+
+def test_the_committed_tuning_under_limits_ran_with_them_and_its_limit_binds():
+    """docs/tuning_limited.json (docs/robust.md#the-tuner): the tuning ran with the torque
+    limit and the encoder's noise, its verdict has set 3, the grid's best and the tuned
+    set for BEA and CO, and its limit clips set 3's BEA trials on the file's model."""
+    import json
+    from pathlib import Path
+
+    t = json.loads((Path(__file__).resolve().parents[1] / "docs" / "tuning_limited.json").read_text())
+    arm = t["config"]["arm"]
+    assert arm["sensor"] == "encoder" and arm["sensor_sigma"] > 0 and arm["torque_limit"] is not None
+    assert {(v["set"], v["algorithm"]) for v in t["verdict"]} == {
+        (s, a) for a in ("bea", "co") for s in ("set3", f"grid_{a}", "tuned")}
+    robot, estimate, kw = jilc.calibrated_model()
+    res = jilc.run_ilc(robot, estimate, jilc.paper_gains("set3"), "bea",
+                       **{**kw, "dt": 2e-3, "max_iterations": 3, "torque_limit": arm["torque_limit"],
+                          "sensor": "encoder", "sensor_sigma": arm["sensor_sigma"], "seed": arm["seed"]})
+    assert np.nansum(res.saturated_time) > 0
