@@ -61,9 +61,9 @@ class _Variant:
         from jilc.engine.batch import prepare
         from jilc.engine.iteration import batched_iteration
 
-        from .throughput import _batch
+        from .throughput import bench_runs
 
-        gains, algos = _batch(B)
+        gains, algos = bench_runs(B)
         batch = prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=dt, eps=1e3, co_margin=1e3,
                         **options(variant, dt))
         self.variant, self.B, self.dt, self.st, self.p = variant, B, dt, batch.st, batch.p

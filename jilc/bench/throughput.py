@@ -55,7 +55,7 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _batch(B: int):
+def bench_runs(B: int):
     import jilc
 
     names = ("set1", "set2", "set3")
@@ -97,7 +97,7 @@ def _ur5_batch(B: int) -> tuple:
 
 def uncut_batch(B: int, dt: float, substeps: int = 1, dtype: str = "float64", variants: bool = False,
                 arm: str = "paper"):
-    """The bench's prepared batch of B runs (:func:`_batch`'s gains and algorithms; the
+    """The bench's prepared batch of B runs (:func:`bench_runs`'s gains and algorithms; the
     paper arm, its model variants, or the UR5 arm), with eps (and so the CO box) so
     wide that no trial is cut: every run computes all N + 1 samples, and the trial's
     early termination cannot inflate the count."""
@@ -109,7 +109,7 @@ def uncut_batch(B: int, dt: float, substeps: int = 1, dtype: str = "float64", va
         robot, estimate, gains, algos, extra = _ur5_batch(B)
     else:
         robot, estimate = _variant_models(B) if variants else (jilc.paper_robot(), jilc.paper_estimate())
-        gains, algos = _batch(B)
+        gains, algos = bench_runs(B)
     return prepare(robot, estimate, gains, algos, dt=dt, substeps=substeps, eps=1e3, dtype=dtype,
                    co_margin=1e3, **extra)
 
@@ -222,7 +222,7 @@ def bench_numpy(B: int, dt: float, samples: int = 200, repeat: int = 1) -> dict:
     from jilc.bench import numpy_ref as nr
 
     robot, estimate = jilc.paper_robot(), jilc.paper_estimate()
-    gains, algos = _batch(B)
+    gains, algos = bench_runs(B)
     u = np.zeros((samples + 1, 3))
     elapsed = math.inf
     for _ in range(repeat):
@@ -249,7 +249,7 @@ def _peer_problem(B: int, dt: float, substeps: int = 1, samples: int | None = No
     import jilc
     from jilc.bench.peers import problem
 
-    gains, algos = _batch(B)
+    gains, algos = bench_runs(B)
     N = int(round(2 * math.pi / dt))
     dt_eff = 2 * math.pi / N
     prefix = samples is not None and samples < N
