@@ -88,6 +88,22 @@ def test_the_lane_usage_by_hand(lockstep, streamed):
     assert 0 < usage.cut_samples < usage.run_samples  # the BEA runs are cut in every trial
 
 
+def test_the_cut_share_from_the_recorded_trials_is_the_executors(streamed):
+    """jilc.bench.user.cut_from_trials (the bench's grid row) recomputes the stream's
+    cut samples from the runs' recorded T_k alone; the rounding to the trial's own
+    chunk is at most chunk - 1 samples per cut trial."""
+    from jilc.bench.user import cut_from_trials
+
+    res, out, _ = streamed
+    st = _prepared()[0].st
+    usage = out.usage
+    trials = cut_from_trials(res.stop_time, res.cut, float(res.t[-1]), len(res.t) - 1, usage.run_samples, st.chunk)
+    assert trials["cut_samples"] == usage.cut_samples > 0
+    assert trials["cut_share"] == pytest.approx(usage.cut_share)
+    assert 0 < trials["rounding_samples"] <= (st.chunk - 1) * int(res.cut.sum())
+    assert trials["rounding_share"] + trials["waiting_share"] == pytest.approx(usage.cut_share)
+
+
 def test_lockstep_usage_is_what_it_wastes(lockstep):
     """Lockstep runs 6 lanes for 9 calls: 45 of 54 lane-trials are trials of a run."""
     assert lockstep.trials.sum() / (6 * lockstep.trials.max()) == pytest.approx(45 / 54)

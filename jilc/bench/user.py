@@ -8,6 +8,10 @@ peak RSS (``wait4``):
   seconds, the engine call's seconds (``summary.json``), the lane usage of a streamed
   batch (``summary.json``'s ``lanes``: the share of lane-trials that were trials of a
   run, and of the runs' samples spent after their trial was cut), the bytes written;
+  and, from the runs' recorded trial lengths (``histories.npz``: T_k and the cut flag of
+  every trial) against those lane-samples, the share spent on runs already cut, split
+  into the samples to the end of the run's own scan chunk and those spent waiting for
+  the other lanes of its device (:func:`cut_from_trials`);
 * ``calibration``: ``python -m jilc.calibrate calibration.samples=340
   calibration.refine_best=0 calibration.fine_dt=0``: variants per second
   (``calibration.json``'s ``variants_per_s``, the search's own clock) and per wall
@@ -29,6 +33,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROWS = ("grid", "calibration", "sweep")
 GRID = ["grid=kp_lp", "output.figures=false", "output.progress=false"]
@@ -63,14 +69,42 @@ def _bytes(root: Path) -> int:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
 
 
+def cut_from_trials(stop_time, cut, T: float, N: int, run_samples: int, chunk: int) -> dict:
+    """How the lane-samples ``run_samples`` that a streamed batch's runs executed
+    (``Usage.run_samples``: each call's lanes of runs up to the chunk boundary after its
+    last run alive on the device) were spent, from the runs' recorded trials alone
+    (``stop_time`` T_k (B, K), NaN after a run's last trial, and ``cut`` (B, K)): a
+    trial's own samples are j* = T_k / (T / N) if cut, else N + 1; the rest were spent
+    after the trial was cut, first to the end of its own chunk of ``chunk`` samples
+    (``rounding``), then waiting for the other lanes of its device (``waiting``)."""
+    stop_time, cut = np.asarray(stop_time, np.float64), np.asarray(cut, bool)
+    ran = np.isfinite(stop_time)
+    j = np.where(cut, np.rint(np.where(ran, stop_time, 0.0) / (T / N)), N + 1)[ran].astype(np.int64)
+    samples = -(-(N + 1) // chunk) * chunk  # the sample axis on device, whole chunks
+    rounding = int(np.sum(np.minimum(samples, -(-j // chunk) * chunk) - j))
+    own = int(j.sum())
+    share = lambda x: x / max(1, run_samples)
+    return dict(own_samples=own, cut_samples=run_samples - own, cut_share=share(run_samples - own),
+                rounding_samples=rounding, rounding_share=share(rounding),
+                waiting_share=share(run_samples - own - rounding), chunk=chunk)
+
+
 def grid_row(work: Path) -> dict:
+    from ..engine.thresholds import CHUNK
+
     out = work / "grid"
     row = timed(["-m", "jilc", *GRID, f"hydra.run.dir={out}"], work)
     summary = json.loads((out / "summary.json").read_text())
     lanes = summary.get("lanes") or {}
+    trials = None
+    if lanes:
+        with np.load(out / "histories.npz") as z:
+            trials = cut_from_trials(z["stop_time"], z["cut"], float(z["T"]), len(z["t"]) - 1,
+                                     lanes["run_samples"], CHUNK)
     return dict(row=row_name("grid"), **row, engine_s=summary["wall_time_s"], runs=len(summary["runs"]),
                 utilisation=lanes.get("utilisation"), cut_share=lanes.get("cut_share"), lanes=lanes,
-                histories_mb=(out / "histories.npz").stat().st_size / 2 ** 20, output_mb=_bytes(out) / 2 ** 20)
+                cut_from_trials=trials, histories_mb=(out / "histories.npz").stat().st_size / 2 ** 20,
+                output_mb=_bytes(out) / 2 ** 20)
 
 
 def calibration_row(work: Path) -> dict:
