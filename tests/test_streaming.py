@@ -104,6 +104,23 @@ def test_the_cut_share_from_the_recorded_trials_is_the_executors(streamed):
     assert trials["rounding_share"] + trials["waiting_share"] == pytest.approx(usage.cut_share)
 
 
+def test_the_streams_calls_counted_on_the_host():
+    """jilc.bench.user.stream_calls replays the refill from the runs' trial counts. By
+    hand, runs of 6, 7, 9, 9, 5, 9 trials through one width of 4 lanes: runs 0-3 start
+    in call 1, run 4 enters in call 7 (to call 11), run 5 in call 8 (to call 16): 16
+    calls, 45 of 64 lane-trials busy. Longest first (9, 9, 9, 7, 6, 5): the 6 enters in
+    call 8 (to 13), the 5 in call 10 (to 14): 14 calls. No schedule of 4 lanes takes
+    fewer than ceil(45 / 4) = 12."""
+    from jilc.bench.user import lane_bounds, stream_calls
+
+    res, out = _run(Streaming((4,)))
+    assert res.trials.tolist() == [6, 7, 9, 9, 5, 9]
+    assert out.usage.width == 4 and out.usage.lane_trials == 4 * stream_calls(res.trials, 4) == 4 * 16
+    b = lane_bounds(res.trials, 4)
+    assert b["queue_order"] == out.usage.utilisation == 45 / 64
+    assert (b["longest_first"], b["ceiling"]) == (45 / 56, 45 / 48)
+
+
 def test_lockstep_usage_is_what_it_wastes(lockstep):
     """Lockstep runs 6 lanes for 9 calls: 45 of 54 lane-trials are trials of a run."""
     assert lockstep.trials.sum() / (6 * lockstep.trials.max()) == pytest.approx(45 / 54)

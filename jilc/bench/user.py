@@ -26,6 +26,8 @@ peak RSS (``wait4``):
 from __future__ import annotations
 
 import argparse
+import contextlib
+import csv
 import json
 import os
 import subprocess
@@ -89,6 +91,34 @@ def cut_from_trials(stop_time, cut, T: float, N: int, run_samples: int, chunk: i
                 waiting_share=share(run_samples - own - rounding), chunk=chunk)
 
 
+def stream_calls(trials, lanes: int) -> int:
+    """Calls of a stream of ``lanes`` lanes (one width) whose runs, in queue order, run
+    ``trials`` trials each: before each call the free lanes take the next pending runs,
+    a call runs one trial of every run in a lane, and the runs whose trials are done
+    leave (executors/streaming.py's refill, counted on the host)."""
+    pending, running, calls = list(np.asarray(trials, np.int64)[::-1]), [], 0
+    while pending or running:
+        while pending and len(running) < lanes:
+            running.append(int(pending.pop()))
+        running = [r - 1 for r in running if r > 1]
+        calls += 1
+    return calls
+
+
+def lane_bounds(trials, lanes: int) -> dict:
+    """The utilisation of one width of ``lanes`` lanes over runs of ``trials`` trials:
+    in queue order (what the stream does), longest runs first (the best a queue order
+    does when every lane starts a run in the first call: the tail is the short runs),
+    and the ceiling no schedule of that width passes (every call full, and at least
+    as many calls as the longest run's trials)."""
+    t = np.asarray(trials, np.int64)
+    total = int(t.sum())
+    floor = max(-(-total // lanes), int(t.max()))
+    return dict(lanes=lanes, run_trials=total, queue_order=total / (lanes * stream_calls(t, lanes)),
+                longest_first=total / (lanes * stream_calls(np.sort(t)[::-1], lanes)),
+                ceiling=total / (lanes * floor), max_trials=int(t.max()), mean_trials=float(t.mean()))
+
+
 def grid_row(work: Path) -> dict:
     from ..engine.thresholds import CHUNK
 
@@ -96,14 +126,15 @@ def grid_row(work: Path) -> dict:
     row = timed(["-m", "jilc", *GRID, f"hydra.run.dir={out}"], work)
     summary = json.loads((out / "summary.json").read_text())
     lanes = summary.get("lanes") or {}
-    trials = None
+    trials = bounds = None
     if lanes:
         with np.load(out / "histories.npz") as z:
             trials = cut_from_trials(z["stop_time"], z["cut"], float(z["T"]), len(z["t"]) - 1,
                                      lanes["run_samples"], CHUNK)
+            bounds = lane_bounds(z["trials"], lanes["width"])
     return dict(row=row_name("grid"), **row, engine_s=summary["wall_time_s"], runs=len(summary["runs"]),
                 utilisation=lanes.get("utilisation"), cut_share=lanes.get("cut_share"), lanes=lanes,
-                cut_from_trials=trials, histories_mb=(out / "histories.npz").stat().st_size / 2 ** 20,
+                cut_from_trials=trials, lane_bounds=bounds, histories_mb=(out / "histories.npz").stat().st_size / 2 ** 20,
                 output_mb=_bytes(out) / 2 ** 20)
 
 
@@ -111,13 +142,33 @@ def calibration_row(work: Path) -> dict:
     out = work / "calibration"
     row = timed(["-m", "jilc.calibrate", *CALIBRATION, f"hydra.run.dir={out}"], work)
     search = json.loads((out / "calibration.json").read_text())
+    node = search["config"].get("calibration", search["config"])
+    K, dt = int(node.get("max_iterations", 40)), float(node.get("dt", 1e-3))
+    with np.load(out / "calibration.npz") as z:  # a variant's 6 runs' iterations, max_iterations if not converged
+        trials = np.minimum(np.asarray(z["iterations"], np.int64) + 1, K).sum(axis=1)
+    samples = int(round(2 * np.pi / dt)) + 1
     return dict(row=row_name("calibration"), **row, variants=search["variants"], search_s=search["seconds"],
-                variants_per_s=search["variants_per_s"], variants_per_wall_s=search["variants"] / row["wall_s"])
+                variants_per_s=search["variants_per_s"], variants_per_wall_s=search["variants"] / row["wall_s"],
+                trials_per_variant=float(trials.mean()), samples_per_trial=samples,
+                trial_steps_per_variant=float(trials.mean()) * samples)
+
+
+def sweep_jobs(sweep_dir: Path, wall_s: float) -> dict:
+    """A multirun's jobs (sweep_summary.csv, one row per run), the seconds of its engine
+    calls (each job's ``wall_time_s``; the jobs of one batched group report their shared
+    call's, counted once) and the rest of its wall time per job."""
+    with (sweep_dir / "sweep_summary.csv").open() as f:
+        engine = {r["job"]: float(r["wall_time_s"]) for r in csv.DictReader(f) if r["status"] == "ok"}
+    calls = sorted(set(engine.values()))
+    return dict(jobs=len(engine), engine_s=float(sum(calls)), engine_calls=len(calls),
+                outside_engine_per_job_s=(wall_s - sum(calls)) / max(1, len(engine)))
 
 
 def sweep_row(work: Path) -> dict:
     basic = timed(["-m", "jilc", *SWEEP, f"hydra.sweep.dir={work / 'basic'}"], work)
     batched = timed(["-m", "jilc", *SWEEP, "hydra/launcher=batched", f"hydra.sweep.dir={work / 'batched'}"], work)
+    basic.update(sweep_jobs(work / "basic", basic["wall_s"]))
+    batched.update(sweep_jobs(work / "batched", batched["wall_s"]))
     return dict(row=row_name("sweep"), basic=basic, batched=batched, basic_s=basic["wall_s"],
                 batched_s=batched["wall_s"], gain=basic["wall_s"] / batched["wall_s"])
 
@@ -126,11 +177,14 @@ def row_name(name: str) -> str:
     return f"user-{name}"
 
 
-def user_rows(names) -> list:
-    """The rows ``names`` (of :data:`ROWS`), each run in a temporary directory."""
+def user_rows(names, keep: Path | None = None) -> list:
+    """The rows ``names`` (of :data:`ROWS`), each run in a temporary directory (in
+    ``keep``, left there, if given)."""
     make = dict(grid=grid_row, calibration=calibration_row, sweep=sweep_row)
     rows = []
-    with tempfile.TemporaryDirectory(prefix="jilc-bench-user-") as tmp:
+    where = (tempfile.TemporaryDirectory(prefix="jilc-bench-user-") if keep is None
+             else contextlib.nullcontext(tempfile.mkdtemp(prefix="jilc-bench-user-", dir=keep)))
+    with where as tmp:
         for name in names:
             work = Path(tmp) / name
             work.mkdir()
@@ -144,8 +198,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m jilc.bench.user", description=__doc__.splitlines()[0])
     parser.add_argument("--rows", nargs="*", default=list(ROWS), choices=ROWS)
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    parser.add_argument("--keep", type=Path, default=None, help="leave the jobs' directories under this one")
     args = parser.parse_args(argv)
-    out = {"user": user_rows(args.rows)}
+    out = {"user": user_rows(args.rows, args.keep)}
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))
     return 0
 

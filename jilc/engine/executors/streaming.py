@@ -66,6 +66,7 @@ class Usage(NamedTuple):
     run_samples: int  # samples the runs' trials executed (their lanes over the call's chunks)
     cut_samples: int  # of those, samples after a run's trial was cut (j > j*)
     compactions: int  # times the batch moved to a smaller width
+    width: int = 0  # lanes of the first width (padding lanes included)
 
     @property
     def utilisation(self) -> float:
@@ -181,7 +182,8 @@ class Streaming:
         next_k = np.where(s.active, s.iterations + 1, K - 1)
         lanes = _Lanes(st, self.widths[0], self.shards, self.device)
         lanes.put_u(np.zeros((N + 1, lanes.width, n)))
-        counts = dict(lane_trials=0, run_trials=0, run_samples=0, cut_samples=0, compactions=0)
+        counts = dict(lane_trials=0, run_trials=0, run_samples=0, cut_samples=0, compactions=0,
+                      width=lanes.layout.padded)
         steps, furthest = 0, int(s.iterations.max())
         C = st.chunk
         while True:
