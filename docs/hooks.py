@@ -465,10 +465,131 @@ def user_table(before: dict, after: dict) -> str:
                  [[names[k], cell(before, k, None), cell(after, k, None), USER_TARGETS[k]] for k in names])
 
 
+def _lane_row(bench: dict, impl: str = "jax", **where):
+    rows = _bench_rows(bench.get("results", []), impl, dtype="float64", **where)
+    return max(rows, key=lambda r: r["devices"]) if rows else None
+
+
+def user_targets(out: dict) -> dict:
+    """Issue 32's targets against the ``after`` rows of ``bench_user.json``: for each,
+    the measured value, the target, the factor missed (target over measured, >= 1
+    read as the way to go; below 1 met) and what bounds it, each number from the
+    file: the grid's device work at the bench's rate of its stream's width
+    (``lane.after``), the calibration's trial-steps per variant at the bench's
+    variants rate, the lane bounds of one width, the sweep's time outside the engine,
+    and the lane rate's kernels (``kernel_profile``)."""
+    after = user_rows(out["after"]["user"])
+    lane = (out.get("lane") or {}).get("after") or {}
+    prof = out.get("kernel_profile")
+    t = {}
+    g = after.get("grid")
+    if g:
+        width = g["lanes"].get("width")
+        rate = _lane_row(lane, batch=width) if width else None
+        t["grid"] = dict(measured=g["wall_s"], target=35.0, factor=g["wall_s"] / 35.0, engine_s=g["engine_s"],
+                         outside_engine_s=g["wall_s"] - g["engine_s"])
+        if rate and g["lanes"].get("lane_samples"):
+            t["grid"].update(width=width, rate=rate["trial_steps_per_s"], compile_s=rate["compile_s"],
+                             device_s=g["lanes"]["lane_samples"] / rate["trial_steps_per_s"],
+                             own_s=g["cut_from_trials"]["own_samples"] / rate["trial_steps_per_s"])
+            t["grid"]["host_s"] = g["engine_s"] - t["grid"]["device_s"] - rate["compile_s"]
+        u = g.get("lane_bounds")
+        if u:
+            t["utilisation"] = dict(measured=g["utilisation"], target=0.9, factor=0.9 / g["utilisation"], **u)
+    c = after.get("calibration")
+    if c:
+        t["calibration"] = dict(measured=c["variants_per_s"], target=12.0, factor=12.0 / c["variants_per_s"],
+                                trial_steps_per_variant=c.get("trial_steps_per_variant"),
+                                trials_per_variant=c.get("trials_per_variant"))
+        v = _lane_row(lane, "jax-variants")
+        if v and c.get("trial_steps_per_variant"):
+            t["calibration"].update(variants_rate=v["trial_steps_per_s"], variants_batch=v["batch"],
+                                    ceiling=v["trial_steps_per_s"] / c["trial_steps_per_variant"])
+    w = after.get("sweep")
+    if w:
+        t["sweep"] = dict(measured=w["gain"], target=3.0, factor=3.0 / w["gain"])
+        b = w["batched"]
+        if "engine_s" in b:
+            t["sweep"].update(jobs=b["jobs"], batched_engine_s=b["engine_s"],
+                              batched_outside_per_job_s=b["outside_engine_per_job_s"],
+                              basic_outside_per_job_s=w["basic"]["outside_engine_per_job_s"],
+                              ceiling=w["basic_s"] / (w["batched_s"] - b["engine_s"]))
+    r = _lane_row(lane, batch=1024)
+    if r:
+        t["lane_rate"] = dict(measured=r["trial_steps_per_s"], target=3e7, factor=3e7 / r["trial_steps_per_s"],
+                              devices=r["devices"])
+        if prof:
+            ks = [k for k in prof["kernels"] if k["calls"] >= prof["steps"]]  # a kernel (at least) every sample
+            mca = [k for k in ks if k.get("mca_cycles") and k.get("lanes")]
+            t["lane_rate"].update(kernels=len(ks), us_per_step=prof["untraced_us_per_step"],
+                                  one_core_rate=prof["trial_steps_per_s"],
+                                  us_per_kernel=prof["kernels_us_per_step"] / max(1, len(ks)))
+            if mca and prof.get("clock_ghz"):
+                per_device = prof["padded"] // prof["devices"]
+                floor_us = sum(k["mca_cycles"] * math.ceil(per_device / k["lanes"]) * k["calls"] / prof["steps"]
+                               for k in mca) / (prof["clock_ghz"] * 1e3)
+                covered = sum(k["us_per_step"] for k in mca)
+                t["lane_rate"].update(mca_kernels=len(mca), mca_floor_us=floor_us, mca_measured_us=covered)
+    return t
+
+
+def _targets_table(t: dict) -> str:
+    def miss(x):
+        return "met" if x["factor"] <= 1 else f"missed by {x['factor']:.2f}×"
+    rows = []
+    if "grid" in t:
+        g = t["grid"]
+        bound = f"engine {g['engine_s']:.0f} s, start-up and writing {g['outside_engine_s']:.0f} s"
+        if "device_s" in g:
+            bound += (f"; the stream's lane-samples at the bench's rate for {g['width']} lanes "
+                      f"({sci(g['rate'], 2)} trial-steps/s): {g['device_s']:.0f} s, its compile "
+                      f"{g['compile_s']:.0f} s, the rest of the engine call (host work between calls) "
+                      f"{g['host_s']:.0f} s; the runs' own samples alone: {g['own_s']:.0f} s")
+        rows.append(["`grid=kp_lp` end to end", f"{g['measured']:.0f} s", "≤ 35 s", miss(g), bound])
+    if "utilisation" in t:
+        u = t["utilisation"]
+        bound = (f"one width of {u['lanes']} lanes over runs of {u['mean_trials']:.1f} trials on average and "
+                 f"{u['max_trials']} at most: in queue order {u['queue_order']:.1%} (replayed from the trial "
+                 f"counts), longest first {u['longest_first']:.1%}, no schedule of that width above "
+                 f"{u['ceiling']:.1%}")
+        rows.append(["the grid's busy lane-trials", f"{u['measured']:.1%}", "≥ 90 %", miss(u), bound])
+    if "calibration" in t:
+        c = t["calibration"]
+        bound = "not measured"
+        if "ceiling" in c:
+            bound = (f"{c['trials_per_variant']:.0f} trials of {sci(c['trial_steps_per_variant'] / c['trials_per_variant'], 2)}"
+                     f" samples per variant ({sci(c['trial_steps_per_variant'], 2)} trial-steps); at the bench's "
+                     f"rate for {c['variants_batch']} variants ({sci(c['variants_rate'], 2)} trial-steps/s) at most "
+                     f"{c['ceiling']:.1f} variants/s")
+        rows.append(["calibration", f"{c['measured']:.1f} variants/s", "≥ 12 variants/s", miss(c), bound])
+    if "sweep" in t:
+        w = t["sweep"]
+        bound = "not measured"
+        if "ceiling" in w:
+            bound = (f"{w['jobs']} jobs; outside the engine call {w['batched_outside_per_job_s']:.1f} s per job "
+                     f"batched against {w['basic_outside_per_job_s']:.1f} s basic: even with no engine time the "
+                     f"batched sweep would be {w['ceiling']:.2f}× the basic one")
+        rows.append(["`+sweeps=gain_grid` batched over basic", f"{w['measured']:.2f}×", "≥ 3×", miss(w), bound])
+    if "lane_rate" in t:
+        r = t["lane_rate"]
+        bound = "not measured"
+        if "kernels" in r:
+            bound = (f"one core: {r['us_per_step']:.0f} µs per sample of 1,024 runs ({sci(r['one_core_rate'], 2)} "
+                     f"trial-steps/s) in {r['kernels']} kernels, {r['us_per_kernel']:.1f} µs each on average")
+            if "mca_floor_us" in r:
+                bound += (f"; llvm-mca's steady state of the {r['mca_kernels']} vector loops is "
+                          f"{r['mca_floor_us']:.0f} µs of their measured {r['mca_measured_us']:.0f} µs")
+        rows.append(["lane rate, batch 1,024, float64", f"{sci(r['measured'], 2)} trial-steps/s "
+                     f"({r['devices']} devices)", "≥ 3e7", miss(r), bound])
+    return table(["target", "measured", "goal", "", "what bounds it (measured)"], rows)
+
+
 def user_source() -> dict:
     out = _read(RESULTS / "bench_user.json")
     before, after = user_rows(out["before"]["user"]), user_rows(out["after"]["user"])
-    return dict(json=out, meta=out["meta"], before=before, after=after, table=user_table(before, after))
+    targets = user_targets(out)
+    return dict(json=out, meta=out["meta"], before=before, after=after, table=user_table(before, after),
+                targets=targets, targets_table=_targets_table(targets))
 
 
 def robust_source() -> dict:

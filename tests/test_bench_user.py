@@ -37,3 +37,39 @@ def test_the_committed_user_rows_render_before_and_after():
     assert 0 < grid["utilisation"] <= 1 and grid["engine_s"] < grid["wall_s"]
     assert f"{grid['wall_s']:.0f} s" in table
     assert hooks.render("{{ user.after.grid.utilisation:.1% }}") == f"{grid['utilisation']:.1%}"
+
+
+def test_the_grids_cut_share_is_under_the_issues_20_percent_and_adds_up():
+    """The page: the grid row's cut share from the recorded trials is the stream's own
+    count, split into chunk rounding and waiting, and under 20 % (so not reclaimed)."""
+    grid = hooks.user_source()["after"]["grid"]
+    trials, lanes = grid["cut_from_trials"], grid["lanes"]
+    assert trials["cut_samples"] == lanes["cut_samples"]
+    assert trials["own_samples"] + trials["cut_samples"] == lanes["run_samples"]
+    assert trials["rounding_share"] + trials["waiting_share"] == pytest.approx(trials["cut_share"])
+    assert 0 < trials["cut_share"] < 0.2
+    # at most chunk - 1 samples of rounding per trial of a run
+    assert trials["rounding_samples"] < (trials["chunk"] - 1) * lanes["run_trials"]
+
+
+def test_the_targets_table_states_each_target_its_factor_and_bound():
+    src = hooks.user_source()
+    t, table = src["targets"], src["targets_table"]
+    assert {"grid", "utilisation", "calibration", "sweep"} <= set(t)
+    for name, x in t.items():
+        assert x["factor"] == pytest.approx(x["target"] / x["measured"] if name != "grid" else x["measured"] / 35.0)
+        assert (f"missed by {x['factor']:.2f}×" if x["factor"] > 1 else "met") in table
+    u = t["utilisation"]
+    # the replay of the refill from the trial counts is the stream's measured utilisation
+    assert u["queue_order"] == pytest.approx(src["after"]["grid"]["utilisation"], abs=1e-12)
+    assert u["queue_order"] < 0.9 < u["longest_first"] <= u["ceiling"] <= 1  # the page: longest first would pass
+    g = t["grid"]
+    assert g["engine_s"] + g["outside_engine_s"] == pytest.approx(g["measured"])
+    if "device_s" in g:
+        assert g["own_s"] < g["device_s"] and g["device_s"] + g["compile_s"] + g["host_s"] == pytest.approx(g["engine_s"])
+    w = t["sweep"]
+    if "ceiling" in w:
+        assert w["measured"] < w["ceiling"]
+    c = t["calibration"]
+    if "ceiling" in c:
+        assert c["measured"] < c["ceiling"]

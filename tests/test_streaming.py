@@ -116,6 +116,8 @@ def test_the_streams_calls_counted_on_the_host():
     res, out = _run(Streaming((4,)))
     assert res.trials.tolist() == [6, 7, 9, 9, 5, 9]
     assert out.usage.width == 4 and out.usage.lane_trials == 4 * stream_calls(res.trials, 4) == 4 * 16
+    samples = _prepared()[0].st.samples  # the empty lanes of a call run as long as its runs
+    assert out.usage.run_samples < out.usage.lane_samples <= out.usage.lane_trials * samples
     b = lane_bounds(res.trials, 4)
     assert b["queue_order"] == out.usage.utilisation == 45 / 64
     assert (b["longest_first"], b["ceiling"]) == (45 / 56, 45 / 48)

@@ -134,8 +134,8 @@ def grid_row(work: Path) -> dict:
             bounds = lane_bounds(z["trials"], lanes["width"])
     return dict(row=row_name("grid"), **row, engine_s=summary["wall_time_s"], runs=len(summary["runs"]),
                 utilisation=lanes.get("utilisation"), cut_share=lanes.get("cut_share"), lanes=lanes,
-                cut_from_trials=trials, lane_bounds=bounds, histories_mb=(out / "histories.npz").stat().st_size / 2 ** 20,
-                output_mb=_bytes(out) / 2 ** 20)
+                cut_from_trials=trials, lane_bounds=bounds,
+                histories_mb=(out / "histories.npz").stat().st_size / 2 ** 20, output_mb=_bytes(out) / 2 ** 20)
 
 
 def calibration_row(work: Path) -> dict:

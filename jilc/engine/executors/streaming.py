@@ -67,6 +67,7 @@ class Usage(NamedTuple):
     cut_samples: int  # of those, samples after a run's trial was cut (j > j*)
     compactions: int  # times the batch moved to a smaller width
     width: int = 0  # lanes of the first width (padding lanes included)
+    lane_samples: int = 0  # samples every lane executed (to the last run's chunk on its device), empty lanes included
 
     @property
     def utilisation(self) -> float:
@@ -183,7 +184,7 @@ class Streaming:
         lanes = _Lanes(st, self.widths[0], self.shards, self.device)
         lanes.put_u(np.zeros((N + 1, lanes.width, n)))
         counts = dict(lane_trials=0, run_trials=0, run_samples=0, cut_samples=0, compactions=0,
-                      width=lanes.layout.padded)
+                      width=lanes.layout.padded, lane_samples=0)
         steps, furthest = 0, int(s.iterations.max())
         C = st.chunk
         while True:
@@ -208,6 +209,7 @@ class Streaming:
                 if len(mine):
                     ran_samples = min(st.samples, -(-int(j_star[mine].max()) // C) * C)
                     counts["run_samples"] += ran_samples * len(mine)
+                    counts["lane_samples"] += ran_samples * share
                     counts["cut_samples"] += int(np.sum(ran_samples - np.minimum(j_star[mine], ran_samples)))
             counts["lane_trials"] += L.padded
             counts["run_trials"] += len(occupied)
