@@ -493,6 +493,9 @@ def user_targets(out: dict) -> dict:
                              device_s=g["lanes"]["lane_samples"] / rate["trial_steps_per_s"],
                              own_s=g["cut_from_trials"]["own_samples"] / rate["trial_steps_per_s"])
             t["grid"]["host_s"] = g["engine_s"] - t["grid"]["device_s"] - rate["compile_s"]
+            if g.get("lane_bounds") and g["cut_from_trials"].get("samples"):  # its trials one call each
+                t["grid"]["slowest_s"] = (g["lane_bounds"]["max_trials"] * width * g["cut_from_trials"]["samples"]
+                                          / rate["trial_steps_per_s"])
         u = g.get("lane_bounds")
         if u:
             t["utilisation"] = dict(measured=g["utilisation"], target=0.9, factor=0.9 / g["utilisation"], **u)
@@ -545,6 +548,9 @@ def _targets_table(t: dict) -> str:
                       f"({sci(g['rate'], 2)} trial-steps/s): {g['device_s']:.0f} s, its compile "
                       f"{g['compile_s']:.0f} s, the rest of the engine call (host work between calls) "
                       f"{g['host_s']:.0f} s; the runs' own samples alone: {g['own_s']:.0f} s")
+            if "slowest_s" in g:
+                bound += (f"; the slowest run's {t['utilisation']['max_trials']} trials, one call each "
+                          f"(of {g['width']} lanes, uncut): {g['slowest_s']:.0f} s")
         rows.append(["`grid=kp_lp` end to end", f"{g['measured']:.0f} s", "≤ 35 s", miss(g), bound])
     if "utilisation" in t:
         u = t["utilisation"]

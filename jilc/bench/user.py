@@ -88,7 +88,7 @@ def cut_from_trials(stop_time, cut, T: float, N: int, run_samples: int, chunk: i
     share = lambda x: x / max(1, run_samples)
     return dict(own_samples=own, cut_samples=run_samples - own, cut_share=share(run_samples - own),
                 rounding_samples=rounding, rounding_share=share(rounding),
-                waiting_share=share(run_samples - own - rounding), chunk=chunk)
+                waiting_share=share(run_samples - own - rounding), chunk=chunk, samples=N + 1)
 
 
 def stream_calls(trials, lanes: int) -> int:
