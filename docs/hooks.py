@@ -484,18 +484,20 @@ def user_targets(out: dict) -> dict:
     t = {}
     g = after.get("grid")
     if g:
-        width = g["lanes"].get("width")
-        rate = _lane_row(lane, batch=width) if width else None
+        ln = g["lanes"]
         t["grid"] = dict(measured=g["wall_s"], target=35.0, factor=g["wall_s"] / 35.0, engine_s=g["engine_s"],
                          outside_engine_s=g["wall_s"] - g["engine_s"])
-        if rate and g["lanes"].get("lane_samples"):
-            t["grid"].update(width=width, rate=rate["trial_steps_per_s"], compile_s=rate["compile_s"],
-                             device_s=g["lanes"]["lane_samples"] / rate["trial_steps_per_s"],
-                             own_s=g["cut_from_trials"]["own_samples"] / rate["trial_steps_per_s"])
-            t["grid"]["host_s"] = g["engine_s"] - t["grid"]["device_s"] - rate["compile_s"]
-            if g.get("lane_bounds") and g["cut_from_trials"].get("samples"):  # its trials one call each
-                t["grid"]["slowest_s"] = (g["lane_bounds"]["max_trials"] * width * g["cut_from_trials"]["samples"]
-                                          / rate["trial_steps_per_s"])
+        if ln.get("calls_s"):
+            calls = ln["lane_trials"] // ln["width"]
+            rate = ln["lane_samples"] / ln["calls_s"]  # the calls' own rate (the first call's samples are few)
+            t["grid"].update(width=ln["width"], calls=calls, first_call_s=ln["first_call_s"], calls_s=ln["calls_s"],
+                             rate=rate, host_s=g["engine_s"] - ln["first_call_s"] - ln["calls_s"],
+                             own_s=g["cut_from_trials"]["own_samples"] / rate,
+                             slowest_s=(g["lane_bounds"]["max_trials"] * ln["width"] * g["cut_from_trials"]["samples"]
+                                        / rate))
+            bench = _lane_row(lane, batch=ln["width"])
+            if bench:
+                t["grid"]["bench_rate"] = bench["trial_steps_per_s"]
         u = g.get("lane_bounds")
         if u:
             t["utilisation"] = dict(measured=g["utilisation"], target=0.9, factor=0.9 / g["utilisation"], **u)
@@ -523,7 +525,7 @@ def user_targets(out: dict) -> dict:
                               devices=r["devices"])
         if prof:
             ks = [k for k in prof["kernels"] if k["calls"] >= prof["steps"]]  # a kernel (at least) every sample
-            mca = [k for k in ks if k.get("mca_cycles") and k.get("lanes")]
+            mca = [k for k in ks if k.get("mca_cycles") and k.get("lanes", 1) > 1]  # vector loops over the runs
             t["lane_rate"].update(kernels=len(ks), us_per_step=prof["untraced_us_per_step"],
                                   one_core_rate=prof["trial_steps_per_s"],
                                   us_per_kernel=prof["kernels_us_per_step"] / max(1, len(ks)))
@@ -543,14 +545,15 @@ def _targets_table(t: dict) -> str:
     if "grid" in t:
         g = t["grid"]
         bound = f"engine {g['engine_s']:.0f} s, start-up and writing {g['outside_engine_s']:.0f} s"
-        if "device_s" in g:
-            bound += (f"; the stream's lane-samples at the bench's rate for {g['width']} lanes "
-                      f"({sci(g['rate'], 2)} trial-steps/s): {g['device_s']:.0f} s, its compile "
-                      f"{g['compile_s']:.0f} s, the rest of the engine call (host work between calls) "
-                      f"{g['host_s']:.0f} s; the runs' own samples alone: {g['own_s']:.0f} s")
-            if "slowest_s" in g:
-                bound += (f"; the slowest run's {t['utilisation']['max_trials']} trials, one call each "
-                          f"(of {g['width']} lanes, uncut): {g['slowest_s']:.0f} s")
+        if "calls_s" in g:
+            bound += (f"; in the engine call the first call (compile and one trial) {g['first_call_s']:.0f} s, the "
+                      f"other {g['calls'] - 1} calls of {g['width']} lanes {g['calls_s']:.0f} s "
+                      f"({sci(g['rate'], 2)} lane-steps/s, empty lanes included")
+            if "bench_rate" in g:
+                bound += f"; the bench's row of {g['width']} runs: {sci(g['bench_rate'], 2)} trial-steps/s"
+            bound += (f"), the host's work between calls {g['host_s']:.0f} s; at the calls' rate the runs' own "
+                      f"samples alone take {g['own_s']:.0f} s, and the slowest run's "
+                      f"{t['utilisation']['max_trials']} trials, one call each, {g['slowest_s']:.0f} s")
         rows.append(["`grid=kp_lp` end to end", f"{g['measured']:.0f} s", "≤ 35 s", miss(g), bound])
     if "utilisation" in t:
         u = t["utilisation"]

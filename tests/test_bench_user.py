@@ -65,8 +65,9 @@ def test_the_targets_table_states_each_target_its_factor_and_bound():
     assert u["queue_order"] < 0.9 < u["longest_first"] <= u["ceiling"] <= 1  # the page: longest first would pass
     g = t["grid"]
     assert g["engine_s"] + g["outside_engine_s"] == pytest.approx(g["measured"])
-    if "device_s" in g:
-        assert g["own_s"] < g["device_s"] and g["device_s"] + g["compile_s"] + g["host_s"] == pytest.approx(g["engine_s"])
+    if "calls_s" in g:  # the engine call is its first call, the other calls and the host's work between them
+        assert 0 < g["host_s"] < g["calls_s"] and g["own_s"] < g["calls_s"]
+        assert g["first_call_s"] + g["calls_s"] + g["host_s"] == pytest.approx(g["engine_s"])
     w = t["sweep"]
     if "ceiling" in w:
         assert w["measured"] < w["ceiling"]

@@ -118,6 +118,7 @@ def test_the_streams_calls_counted_on_the_host():
     assert out.usage.width == 4 and out.usage.lane_trials == 4 * stream_calls(res.trials, 4) == 4 * 16
     samples = _prepared()[0].st.samples  # the empty lanes of a call run as long as its runs
     assert out.usage.run_samples < out.usage.lane_samples <= out.usage.lane_trials * samples
+    assert out.usage.first_call_s > 0 and out.usage.calls_s > 0
     b = lane_bounds(res.trials, 4)
     assert b["queue_order"] == out.usage.utilisation == 45 / 64
     assert (b["longest_first"], b["ceiling"]) == (45 / 56, 45 / 48)

@@ -77,8 +77,9 @@ def cut_from_trials(stop_time, cut, T: float, N: int, run_samples: int, chunk: i
     last run alive on the device) were spent, from the runs' recorded trials alone
     (``stop_time`` T_k (B, K), NaN after a run's last trial, and ``cut`` (B, K)): a
     trial's own samples are j* = T_k / (T / N) if cut, else N + 1; the rest were spent
-    after the trial was cut, first to the end of its own chunk of ``chunk`` samples
-    (``rounding``), then waiting for the other lanes of its device (``waiting``)."""
+    after j* (after the cut, or an uncut trial's padding to whole chunks), first to the
+    end of its own chunk of ``chunk`` samples (``rounding``), then waiting for the other
+    lanes of its device (``waiting``)."""
     stop_time, cut = np.asarray(stop_time, np.float64), np.asarray(cut, bool)
     ran = np.isfinite(stop_time)
     j = np.where(cut, np.rint(np.where(ran, stop_time, 0.0) / (T / N)), N + 1)[ran].astype(np.int64)

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import time
 from collections import deque
 from typing import NamedTuple
 
@@ -68,6 +69,8 @@ class Usage(NamedTuple):
     compactions: int  # times the batch moved to a smaller width
     width: int = 0  # lanes of the first width (padding lanes included)
     lane_samples: int = 0  # samples every lane executed (to the last run's chunk on its device), empty lanes included
+    first_call_s: float = 0.0  # seconds of the first call (its compile included) up to its stats on the host
+    calls_s: float = 0.0  # seconds of the other calls, each up to its stats on the host (the rest is host work)
 
     @property
     def utilisation(self) -> float:
@@ -184,7 +187,7 @@ class Streaming:
         lanes = _Lanes(st, self.widths[0], self.shards, self.device)
         lanes.put_u(np.zeros((N + 1, lanes.width, n)))
         counts = dict(lane_trials=0, run_trials=0, run_samples=0, cut_samples=0, compactions=0,
-                      width=lanes.layout.padded, lane_samples=0)
+                      width=lanes.layout.padded, lane_samples=0, first_call_s=0.0, calls_s=0.0)
         steps, furthest = 0, int(s.iterations.max())
         C = st.chunk
         while True:
@@ -195,11 +198,13 @@ class Streaming:
             L = lanes.layout
             ran = lanes.run >= 0
             last = ran & ((lanes.k == K - 1) | lanes.measure)
+            t_call = time.perf_counter()
             lanes.u, stats, goal, lanes.q = batched_iteration(st, lanes.p, lanes.u, L.put(ran, fill=False),
                                                               L.put(last, fill=False), record=True,
                                                               q_base=lanes.q, mesh=L.mesh)
             stats = jax.tree_util.tree_map(L.take, stats)
             goal = L.take(goal)
+            counts["calls_s" if steps else "first_call_s"] += time.perf_counter() - t_call
             steps += 1
             # the usage: the call ran its chunks up to the last run alive on each device
             j_star = np.minimum(stats.j_star, N + 1)
