@@ -526,7 +526,8 @@ def user_targets(out: dict) -> dict:
         if prof:
             ks = [k for k in prof["kernels"] if k["calls"] >= prof["steps"]]  # a kernel (at least) every sample
             mca = [k for k in ks if k.get("mca_cycles") and k.get("lanes", 1) > 1]  # vector loops over the runs
-            t["lane_rate"].update(kernels=len(ks), us_per_step=prof["untraced_us_per_step"],
+            t["lane_rate"].update(needed_us=prof["batch"] * r["devices"] / 3e7 * 1e6,  # per sample, per core
+                                  kernels=len(ks), us_per_step=prof["untraced_us_per_step"],
                                   one_core_rate=prof["trial_steps_per_s"],
                                   us_per_kernel=prof["kernels_us_per_step"] / max(1, len(ks)))
             if mca and prof.get("clock_ghz"):
@@ -583,7 +584,8 @@ def _targets_table(t: dict) -> str:
         r = t["lane_rate"]
         bound = "not measured"
         if "kernels" in r:
-            bound = (f"one core: {r['us_per_step']:.0f} µs per sample of 1,024 runs ({sci(r['one_core_rate'], 2)} "
+            bound = (f"the target asks {r['needed_us']:.0f} µs per sample of 1,024 runs on each of "
+                     f"{r['devices']} cores; one core took {r['us_per_step']:.0f} µs ({sci(r['one_core_rate'], 2)} "
                      f"trial-steps/s) in {r['kernels']} kernels, {r['us_per_kernel']:.1f} µs each on average")
             if "mca_floor_us" in r:
                 bound += (f"; llvm-mca's steady state of the {r['mca_kernels']} vector loops is "

@@ -74,3 +74,6 @@ def test_the_targets_table_states_each_target_its_factor_and_bound():
     c = t["calibration"]
     if "ceiling" in c:
         assert c["measured"] < c["ceiling"]
+    r = t.get("lane_rate", {})
+    if "needed_us" in r:  # 1,024 runs on 2 cores at 3e7 trial-steps/s: 68 µs a sample on each
+        assert r["needed_us"] == pytest.approx(1024 * 2 / 3e7 * 1e6) and r["needed_us"] < r["us_per_step"]
