@@ -85,3 +85,19 @@ def test_a_negative_checkpoint_interval_is_named(tmp_path):
     with pytest.raises(ConfigError, match=r"output.checkpoint_interval: must be >= 0 \[s\], got -1.0"):
         checkpointer(cfg, tmp_path)
     assert build_experiment(cfg).batch == 2
+
+
+def test_a_job_records_what_its_checkpoints_cost(two_jobs, tmp_path):
+    """summary.json's ``checkpoints``: the saves and the seconds from due to the end of each
+    save, their share of the engine call (docs/reliability.md)."""
+    c = Checkpointer(tmp_path / "c.npz", "fp", every=1, interval=0.0, writer=True)
+    assert c.due(1)
+    c._asked -= 0.25  # due was asked a quarter second before the save
+    c({"next_k": np.asarray(1), "u": np.zeros((2, 1, 3))})
+    rec = c.record(10.0)
+    assert rec["saves"] == 1 and 0.25 <= rec["seconds"] < 5 and rec["share"] == pytest.approx(rec["seconds"] / 10)
+    s = load(two_jobs / "with").summary["checkpoints"]  # TINY: 2 iterations, the default 60 s interval
+    assert s["saves"] == 0 and s["seconds"] == 0.0 and s["interval_s"] == 60.0
+    run_job(_compose([*TINY, "output.checkpoint_interval=0"]), tmp_path / "every")
+    s = load(tmp_path / "every").summary["checkpoints"]
+    assert s["saves"] >= 1 and s["seconds"] > 0 and 0 < s["share"] < 1

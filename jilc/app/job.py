@@ -84,8 +84,9 @@ def run_job(cfg: dict, outdir) -> dict | None:
         return load(outdir).summary
     if state is not None:
         log.info("resuming %s at iteration %d", outdir, int(state["next_k"]))
-    result = run_engine(cfg, exp, outdir, state)
-    return write_job(cfg, exp, result, outdir) if writer else None
+    saver = checkpointer(cfg, outdir)
+    result = run_engine(cfg, exp, outdir, state, saver)
+    return write_job(cfg, exp, result, outdir, checkpoints=saver.record(result.wall_time)) if writer else None
 
 
 COMPLETE = "complete"  # plan_job's state of a job whose results are complete (resume=true)
@@ -127,17 +128,29 @@ class Checkpointer:
         # there the iteration count alone decides
         self.interval = interval if processes == 1 else 0.0
         self.last = time.monotonic()  # the end of the last save (the job's start before the first)
+        self.saves, self.seconds, self._asked = 0, 0.0, None
 
     def due(self, k: int) -> bool:
         """A save after call ``k`` (the next iteration, or the calls of a streamed queue)."""
         if self.every <= 0 or k % self.every:
             return False
-        return time.monotonic() - self.last >= self.interval
+        due = time.monotonic() - self.last >= self.interval
+        self._asked = time.monotonic() if due else None
+        return due
 
     def __call__(self, s: dict) -> None:  # called in every process (the state is gathered); process 0 saves
         if self.writer and self.every > 0:
             ckpt.save(self.path, s, self.fp)
         self.last = time.monotonic()
+        self.saves += 1
+        self.seconds += self.last - (self._asked if self._asked is not None else self.last)  # gathered + written
+        self._asked = None
+
+    def record(self, engine_seconds: float) -> dict:
+        """What the checkpoints cost the engine call: saves, seconds (the state's gathering
+        and writing, from :meth:`due` to the end of the save), their share of the call."""
+        return dict(saves=self.saves, seconds=self.seconds, interval_s=self.interval,
+                    share=self.seconds / engine_seconds if engine_seconds > 0 else 0.0)
 
 
 def checkpointer(cfg: dict, outdir) -> Checkpointer:
@@ -164,8 +177,9 @@ def log_start(exp: Experiment) -> None:
              exp.kwargs["dt"], exp.kwargs["substeps"])
 
 
-def run_engine(cfg: dict, exp: Experiment, outdir, state=None):
-    """The job's engine call (checkpointed into ``outdir``, resumed from ``state``): an IlcResult."""
+def run_engine(cfg: dict, exp: Experiment, outdir, state=None, saver: Checkpointer | None = None):
+    """The job's engine call (checkpointed into ``outdir`` by ``saver``, default
+    :func:`checkpointer`'s; resumed from ``state``): an IlcResult."""
     outdir = Path(outdir)
     out = cfg["output"]
     log_start(exp)
@@ -176,7 +190,8 @@ def run_engine(cfg: dict, exp: Experiment, outdir, state=None):
         return run_ilc(exp.robot, exp.estimate, exp.gains, list(exp.algorithms),
                        save_trajectories=trajectory_every(cfg, exp),
                        progress=Progress(exp.kwargs["max_iterations"]) if out["progress"] and writer else None,
-                       checkpoint=checkpointer(cfg, outdir), resume_from=state, **exp.kwargs)
+                       checkpoint=saver if saver is not None else checkpointer(cfg, outdir), resume_from=state,
+                       **exp.kwargs)
     except ValueError as err:  # e.g. the memory check, or output.trajectory_every
         raise config_error(err) from None
 
@@ -264,10 +279,12 @@ def _distinct_runs(exp: Experiment, kwargs: dict) -> tuple:
     return np.asarray(first), which
 
 
-def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = None) -> dict:
+def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = None,
+              checkpoints: dict | None = None) -> dict:
     """Write a job's directory from its engine result (summary.json last, the checkpoint
     removed after it) and print its table; returns the summary. ``rho``: the job's
-    :func:`job_rho`, when the caller has it already."""
+    :func:`job_rho`, when the caller has it already; ``checkpoints``: what its checkpoints
+    cost (:meth:`Checkpointer.record`), into summary.json."""
     outdir = Path(outdir)
     out = cfg["output"]
     rho = job_rho(cfg, exp) if rho is None else rho
@@ -275,7 +292,8 @@ def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = No
     summary = save_run(outdir, result, exp.gain_sets, rho=rho, config=cfg, reference=exp.kwargs["reference"],
                        extra_arrays=exp.grid,
                        extra_summary={"diverged_runs": diverged, **_certificates(cfg, exp),
-                                      **({"lanes": result.lanes} if result.lanes else {})},
+                                      **({"lanes": result.lanes} if result.lanes else {}),
+                                      **({"checkpoints": checkpoints} if checkpoints is not None else {})},
                        signals=final_signals(cfg, exp),
                        extra_files=_extra_files(exp, out["figures"]))
     path = outdir / ckpt.CHECKPOINT
