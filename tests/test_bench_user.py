@@ -77,3 +77,36 @@ def test_the_targets_table_states_each_target_its_factor_and_bound():
     r = t.get("lane_rate", {})
     if "needed_us" in r:  # 1,024 runs on 2 cores at 3e7 trial-steps/s: 68 µs a sample on each
         assert r["needed_us"] == pytest.approx(1024 * 2 / 3e7 * 1e6) and r["needed_us"] < r["us_per_step"]
+
+
+def test_the_calibrations_profile_on_the_performance_page_adds_up():
+    """docs/performance.md: the calibration's engine calls and its variants' models make up
+    its evaluation, and the engine alone is most but not all of it (bench_user.json)."""
+    import json
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    split = json.loads((root / "docs" / "results" / "bench_user.json").read_text())["calibration_split"]
+    assert split["engine_s"] + split["models_s"] <= split["evaluate_s"] + 0.2 <= split["total_s"] + 0.2
+    assert 0.5 < split["engine_s"] / split["total_s"] < 0.9 and split["models_s"] > 0.1 * split["total_s"]
+    page = (root / "docs" / "performance.md").read_text()
+    assert "{{ user.json.calibration_split.models_s }}" in page and "{{ user.json.calibration_split.engine_s }}" in page
+
+
+def test_the_checkpoints_share_at_the_default_interval_is_under_five_percent():
+    """docs/reliability.md: one save of the grid's state, and the bound on the saves' share of
+    a long job at the default 60 s interval (the issue's 5 % of the engine's time)."""
+    import json
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    c = json.loads((root / "docs" / "results" / "bench_user.json").read_text())["checkpoint_cost"]
+    assert c["saves"] >= 2 and c["per_save_s"] == pytest.approx(c["seconds"] / c["saves"], rel=1e-3)
+    assert c["share"] == pytest.approx(c["seconds"] / c["engine_s"], rel=1e-2)
+    assert c["share_bound_at_default"] == pytest.approx(c["per_save_s"] / (60 + c["per_save_s"]), rel=1e-3)
+    assert c["share_bound_at_default"] < 0.05 and c["default_interval_s"] == 60.0
+    from omegaconf import OmegaConf  # the interval the bound assumes is the default
+
+    from jilc.app.schema import Config
+
+    assert OmegaConf.structured(Config).output.checkpoint_interval == 60.0
