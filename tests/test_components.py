@@ -37,11 +37,15 @@ def _runs(algorithm, eps):
 
 
 def _same_run(a, i, b, j):
+    """Run i of ``a`` is run j of ``b``: the same records over its own trials (a batch's
+    histories are as long as its longest run's)."""
     assert a.iterations[i] == b.iterations[j] and a.converged[i] == b.converged[j]
-    np.testing.assert_array_equal(a.cut[i], b.cut[j])
-    np.testing.assert_array_equal(a.stop_joint[i], b.stop_joint[j])
-    np.testing.assert_array_equal(a.stop_time[i], b.stop_time[j])
-    np.testing.assert_allclose(a.max_abs_error[i], b.max_abs_error[j], rtol=RTOL)
+    assert a.trials[i] == b.trials[j]
+    k = int(a.trials[i])
+    np.testing.assert_array_equal(a.cut[i][:k], b.cut[j][:k])
+    np.testing.assert_array_equal(a.stop_joint[i][:k], b.stop_joint[j][:k])
+    np.testing.assert_array_equal(a.stop_time[i][:k], b.stop_time[j][:k])
+    np.testing.assert_allclose(a.max_abs_error[i][:k], b.max_abs_error[j][:k], rtol=RTOL)
     np.testing.assert_allclose(a.u[i], b.u[j], rtol=RTOL, atol=RTOL * np.abs(b.u[j]).max())
 
 

@@ -38,7 +38,7 @@ OK_JOBS, FAILED_JOBS = ["0", "1", "3", "4"], ["2", "5"]
 IGNORED_FILES = {".hydra/hydra.yaml",  # the launcher, the sweep directory, hydra.runtime
                  "jilc.log",  # its lines' timestamps
                  "multirun.yaml"}  # the launcher and the sweep directory
-IGNORED_SUMMARY_FIELDS = {"wall_time_s"}  # summary.json; the same column of sweep_summary.csv
+IGNORED_SUMMARY_FIELDS = {"wall_time_s", "checkpoints"}  # summary.json (measured); wall_time_s: also in sweep_summary.csv
 
 # Runs the CLI counting the engine calls (the batch size of each), printed at exit.
 COUNTING_CLI = """

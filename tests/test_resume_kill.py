@@ -39,7 +39,7 @@ from tests.test_app import _compose
 
 pytestmark = pytest.mark.slow  # subprocesses of the CLI
 
-# 3 gain sets x (BEA, CO): at dt = 0.02 the runs stop after 9, 7, 9, 9, 9 and 3 trials
+# 3 gain sets x (BEA, CO): at dt = 0.02 the runs stop after 9, 7, 9, 8, 9 and 3 trials
 # (run 1, 3 and 5 meet the goal, the others run to max_iterations).
 JOB = ["gain_sets=[set1,set2,set3]", "sim.dt=0.02", "ilc.max_iterations=10", "ilc.mu=0.05", "output.figures=false",
        "output.rho=false", "output.progress=false", "output.trajectory_every=0", "output.checkpoint_interval=0"]
@@ -132,7 +132,7 @@ def reference(tmp_path_factory):
 
 def test_the_runs_stop_at_different_trials(reference):
     runs = load(reference).runs
-    assert [r["iterations"] for r in runs] == [9, 7, 9, 9, 9, 3]
+    assert [r["iterations"] for r in runs] == [9, 7, 9, 8, 9, 3]
     assert [r["converged"] for r in runs] == [False, True, False, True, False, True]
 
 

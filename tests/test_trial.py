@@ -17,7 +17,8 @@ def _iteration_outputs(st, p, u):
     cut = st.N + 1
     return dict(u_next=np.stack([np.asarray(x)[:cut] for x in u_next]),
                 q=np.stack([np.asarray(x)[:cut] for x in q]),
-                **{f: np.asarray(getattr(stats, f)) for f in stats._fields})
+                **{f: np.asarray(getattr(stats, f)) for f in stats._fields
+                   if getattr(stats, f) is not None})  # cg_residual: None without a trial-level law
 
 
 @pytest.mark.slow

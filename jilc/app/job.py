@@ -284,7 +284,8 @@ def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = No
     """Write a job's directory from its engine result (summary.json last, the checkpoint
     removed after it) and print its table; returns the summary. ``rho``: the job's
     :func:`job_rho`, when the caller has it already; ``checkpoints``: what its checkpoints
-    cost (:meth:`Checkpointer.record`), into summary.json."""
+    cost (:meth:`Checkpointer.record`), into summary.json (null where not measured: the
+    batched launcher's jobs)."""
     outdir = Path(outdir)
     out = cfg["output"]
     rho = job_rho(cfg, exp) if rho is None else rho
@@ -293,7 +294,7 @@ def write_job(cfg: dict, exp: Experiment, result, outdir, rho: float | None = No
                        extra_arrays=exp.grid,
                        extra_summary={"diverged_runs": diverged, **_certificates(cfg, exp),
                                       **({"lanes": result.lanes} if result.lanes else {}),
-                                      **({"checkpoints": checkpoints} if checkpoints is not None else {})},
+                                      "checkpoints": checkpoints},
                        signals=final_signals(cfg, exp),
                        extra_files=_extra_files(exp, out["figures"]))
     path = outdir / ckpt.CHECKPOINT
