@@ -183,3 +183,19 @@ def _joint_count(h) -> int:
             return int(a.shape[-1])
     return 3
 
+
+# ----------------------------------------------------------------------------- per-trial error norms
+
+def _per_trial(values) -> np.ndarray:
+    """A run's recorded values per trial (None where a trial has none: NaN, a gap in the line)."""
+    return np.array([np.nan if x is None else x for x in values])
+
+
+def _label_trial_grid(axes, legend_size: float) -> None:
+    """A grid of max_j ||e(t_j)||-per-trial panels: trial on the bottom row, the norm on the
+    left column, the legend in the first panel."""
+    for ax in axes[-1]:
+        ax.set_xlabel("trial k")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("max ||e(t_j)|| [rad]")
+    axes[0, 0].legend(fontsize=legend_size)

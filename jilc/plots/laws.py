@@ -6,11 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import _new_figure, _save
+from ._common import ALGORITHM_COLORS, _label_trial_grid, _new_figure, _per_trial, _save
 
 __all__ = ["laws_figure"]
-
-COLOURS = {"bea": "tab:blue", "co": "tab:orange", "ilc": "tab:green"}
 
 
 def laws_figure(rec: dict, path, gain_set: str = "set1"):
@@ -24,14 +22,10 @@ def laws_figure(rec: dict, path, gain_set: str = "set1"):
     axes = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)
     for r in runs:
         ax = axes.flat[laws.index(r["law"])]
-        e = np.array([np.nan if x is None else x for x in r["error_norm"]])
-        ax.semilogy(np.arange(len(e)), e, color=COLOURS[r["algorithm"]], lw=1.0,
+        e = _per_trial(r["error_norm"])
+        ax.semilogy(np.arange(len(e)), e, color=ALGORITHM_COLORS[r["algorithm"]], lw=1.0,
                     ls="-" if r["sigma"] == sigmas[0] else "--",
                     label=f"{r['algorithm'].upper()}, sigma {r['sigma']:g}")
         ax.set_title(r["law"], fontsize=8)
-    for ax in axes[-1]:
-        ax.set_xlabel("trial k")
-    for ax in axes[:, 0]:
-        ax.set_ylabel("max ||e(t_j)|| [rad]")
-    axes[0, 0].legend(fontsize=5)
+    _label_trial_grid(axes, 5)
     return _save(fig, path)

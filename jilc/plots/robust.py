@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import _new_figure, _save
+from ._common import ALGORITHM_COLORS, _label_trial_grid, _new_figure, _per_trial, _save
 
 __all__ = ["robust_figure"]
-
-COLOURS = {"bea": "tab:blue", "co": "tab:orange", "ilc": "tab:green"}
 
 
 def robust_figure(summary: dict, path, gain_set: str = "set1"):
@@ -22,14 +20,10 @@ def robust_figure(summary: dict, path, gain_set: str = "set1"):
     axes = fig.subplots(len(dists), len(sigmas), sharex=True, sharey=True, squeeze=False)
     for r, c in zip(runs, cond):
         ax = axes[dists.index(c["disturbance"]), sigmas.index(c["sensor_sigma"])]
-        e = np.array([np.nan if x is None else x for x in r["max_error_norm"]])
-        ax.semilogy(np.arange(len(e)), e, color=COLOURS.get(r["algorithm"], "k"),
+        e = _per_trial(r["max_error_norm"])
+        ax.semilogy(np.arange(len(e)), e, color=ALGORITHM_COLORS.get(r["algorithm"], "k"),
                     ls="-" if c["torque_limit"] == "none" else "--", lw=1.0,
                     label=f"{r['algorithm'].upper()} limit {c['torque_limit']}")
         ax.set_title(f"sigma {c['sensor_sigma']} rad, disturbance {c['disturbance']}", fontsize=8)
-    for ax in axes[-1]:
-        ax.set_xlabel("trial k")
-    for ax in axes[:, 0]:
-        ax.set_ylabel("max ||e(t_j)|| [rad]")
-    axes[0, 0].legend(fontsize=6)
+    _label_trial_grid(axes, 6)
     return _save(fig, path)
