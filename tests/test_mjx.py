@@ -93,3 +93,15 @@ def test_the_committed_bench_rows_are_the_three_plants_of_one_batch():
     assert len({(r["batch"], r["dt"], r["samples"], r["n"]) for r in rows}) == 1  # the same batch on each plant
     for r in rows:
         assert r["trial_steps_per_s"] == pytest.approx(r["batch"] * r["samples"] / r["s_per_trial"])
+
+
+def test_a_rate_limited_actuator_acts_on_the_mjx_plant_as_on_the_closed_form(arm):
+    """The actuator's rate band (arm.torque_rate_limit) reaches the MJX plant's stages too."""
+    robot, estimate, kw, plant = arm
+    g, opts = jilc.paper_gains("set1"), _opts(dict(kw, torque_rate_limit=20.0))
+    mjx = jilc.run_ilc(robot, estimate, g, "bea", plant=plant, **opts)
+    ref = jilc.run_ilc(robot, estimate, g, "bea", **opts)
+    assert np.max(ref.saturated_time) > 0  # the band binds
+    np.testing.assert_allclose(mjx.saturated_time, ref.saturated_time, atol=1e-12)
+    for field in ("q", "u", "max_abs_error"):
+        np.testing.assert_allclose(getattr(mjx, field), getattr(ref, field), rtol=0, atol=TOL, err_msg=field)

@@ -232,7 +232,7 @@ def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None, fb=None
     A plant that computes q'' itself (``st.plant.direct``) takes :func:`_advance_scanned`.
     """
     if st.plant.direct:
-        return _advance_scanned(st, p, m, u_j, q, qd, t, w=w, fb=fb)
+        return _advance_scanned(st, p, m, u_j, q, qd, t, w=w, fb=fb, rate=rate)
     if st.substeps <= UNROLL_SUBSTEPS:
         for s in range(st.substeps):
             q, qd = rk4_substep(st, p, m, u_j, sig[2 * s: 2 * s + 3], q, qd, *((qdd, qd2) if s == 0 else (None, None)),
@@ -250,7 +250,7 @@ def advance(st, p, m: Models, u_j, sig, q, qd, qdd, t, qd2=None, w=None, fb=None
     return list(q), list(qd)
 
 
-def _advance_scanned(st, p, m: Models, u_j, q, qd, t, w=None, fb=None):
+def _advance_scanned(st, p, m: Models, u_j, q, qd, t, w=None, fb=None, rate=None):
     """:func:`advance` for a plant that computes q'' itself: the substeps' RK4 stages in
     one ``lax.scan`` (:func:`jilc.engine.integrate.rk4_scan`), so that the plant's
     program (MJX's forward dynamics, large) is traced and compiled once, not once per
@@ -260,7 +260,7 @@ def _advance_scanned(st, p, m: Models, u_j, q, qd, t, w=None, fb=None):
 
     def field(r, y, aux):
         t_r = t + ((r // 4).astype(st.dtype) + nodes[r % 4]) * h
-        out = stage(st, p, m, u_j, signals(st, t_r), list(y[0]), list(y[1]), w=w, fb_fixed=fb)
+        out = stage(st, p, m, u_j, signals(st, t_r), list(y[0]), list(y[1]), w=w, fb_fixed=fb, rate=rate)
         return (y[1], tuple(out.qdd)), aux
 
     (q, qd), _ = rk4_scan(field, (tuple(q), tuple(qd)), h, st.substeps)
