@@ -203,8 +203,9 @@ def make_trial(st):
             c, u_next = sample(st, p, m, table.unpack(packed), j, list(u_j), w=w_j)
             # one (n, B) row per sample: one write of the scan's output instead of n; a
             # recording trial's (2n, B) row adds the carry's (already materialised)
-            # recorded positions
-            return table.pack(c), jnp.stack([*u_next, *c.q_rec] if record else u_next)
+            # recorded positions; a trial that only measures emits those alone (no law)
+            rows = ([*u_next] if learn else []) + ([*c.q_rec] if record else [])
+            return table.pack(c), jnp.stack(rows) if rows else None
 
         def chunk(k, state):  # the next C samples of every run
             packed, u_next, traj = state
@@ -214,8 +215,9 @@ def make_trial(st):
             w_c = None if rows is None else jax.tree_util.tree_map(
                 lambda x: jax.lax.dynamic_slice_in_dim(x, start, C), rows)
             packed, rows_c = jax.lax.scan(body, packed, (js, u_c, w_c))
-            u_c = tuple(rows_c[:, i] for i in range(n))
-            q_c = tuple(rows_c[:, n + i] for i in range(n)) if record else None
+            at = n if learn else 0  # the recorded rows' first index
+            u_c = tuple(rows_c[:, i] for i in range(n)) if learn else None
+            q_c = tuple(rows_c[:, at + i] for i in range(n)) if record else None
             if learn:
                 u_next = tuple(jax.lax.dynamic_update_slice_in_dim(x, y, start, 0) for x, y in zip(u_next, u_c))
             if record:
