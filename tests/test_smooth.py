@@ -57,3 +57,33 @@ def test_a_blunt_stop_weighs_learning_by_the_margin():
     w = ratio[np.abs(u1[1:, 0]) > 1e-6]
     assert np.all(w > 0.0) and np.all(w < 1.0)
     assert 0.0 < float(out.cut[0]) < 1.0
+
+
+def test_the_surrogate_measures_with_the_engines_encoder():
+    """With an encoder (noise and quantisation), the surrogate's trial 0 reads the engine's
+    noise and learns from the measured samples: with a sharp stop its u_1 is the
+    engine's; trial 1 draws other noise, and a quantised reading keeps a gradient."""
+    import jax
+
+    robot, estimate, kw = jilc.calibrated_model()
+    kw = {**kw, **CASE, "sensor": "encoder", "sensor_sigma": 1e-3, "sensor_quantum": 1e-4, "savgol_window": 7,
+          "seed": 3}
+    algos = ["bea", "co"]
+    u1, res = _engine_u1(robot, estimate, algos, kw)
+    problem = _problem(robot, estimate, algos, np.ones((1, 3)), kw)
+    trial, N = make_trial(problem, SurrogateSettings(dt=kw["dt"], sharpness=1e-6))
+    gains = {f: np.diag(np.asarray(getattr(jilc.paper_gains("set2"), f))) for f in jilc.Gains._fields}
+    with jax.enable_x64(True):
+        run = jax.jit(trial)
+        u_next, out = run(gains, np.zeros((N + 1, 2, 3)), 0)
+        u_other, _ = run(gains, np.zeros((N + 1, 2, 3)), 1)
+        exact = make_trial(_problem(robot, estimate, algos, np.ones((1, 3)), {**kw, "sensor": "exact", "sensor_sigma": 0.0,
+                                                                           "sensor_quantum": 0.0}),
+                           SurrogateSettings(dt=kw["dt"], sharpness=1e-6))[0]
+        u_exact, _ = jax.jit(exact)(gains, np.zeros((N + 1, 2, 3)))
+        grad = jax.grad(lambda kp: trial({**gains, "Kp": kp}, np.zeros((N + 1, 2, 3)), 0)[1].log_error.sum())(
+            gains["Kp"])
+    np.testing.assert_allclose(np.asarray(u_next), u1, rtol=0, atol=TOL * np.abs(u1).max())
+    assert np.abs(np.asarray(u_next) - np.asarray(u_other)).max() > 1e-3 * np.abs(u1).max()  # trial 1's noise
+    assert np.abs(np.asarray(u_next) - np.asarray(u_exact)).max() > 1e-3 * np.abs(u1).max()  # the noise matters
+    assert np.all(np.isfinite(np.asarray(grad))) and np.abs(np.asarray(grad)).max() > 0

@@ -27,7 +27,7 @@ from .components import laws
 from .components.derivatives import rates
 from .signals import signals
 
-__all__ = ["update"]
+__all__ = ["steps", "update"]
 
 
 def _Ahat(st, m: Models, y) -> list:
@@ -37,23 +37,30 @@ def _Ahat(st, m: Models, y) -> list:
     return dyn.mass_matrix_entries(m.estimate, dyn.chain_kinematics(m.estimate, y, trig))
 
 
-def update(st, p, m: Models, u, y, j_star, active) -> tuple:
-    """u_{k+1} (n arrays (samples, B)) from u_k and the trial's measured positions ``y``
-    (n arrays (samples, B)); ``j_star`` (B,) the trial's stop sample, N + 1 if none."""
+def steps(st, p, m: Models, y) -> jax.Array:
+    """step_j (N + 1, n, B) of every run's law from the trial's measured positions ``y``
+    (n arrays (samples, B)), at every sample (unmasked)."""
     n, M = st.n, st.N + 1
     Y = jnp.stack([yi[:M] for yi in y], axis=1)  # (N + 1, n, B)
     Yd, Ydd = rates(st.sensor, p.sensor, Y, st.dt_eff)
     needs = laws.needs_Ahat(st.laws)
 
-    def one(j, y_j, yd_j, ydd_j, u_j):
+    def one(j, y_j, yd_j, ydd_j):
         q_d, qd_d, qdd_d = signals(st, j.astype(st.dtype) * st.dt_eff)[:3]
         y_j, yd_j, ydd_j = list(y_j), list(yd_j), list(ydd_j)
         x = Stage(qdd=None, Ahat=_Ahat(st, m, y_j) if needs else None,
                   e=[q_d[i] - y_j[i] for i in range(n)], ed=[qd_d[i] - yd_j[i] for i in range(n)],
                   qdd_d=qdd_d, eta=None, extra=None, ydd=ydd_j, ahead=None, fb=None)
-        learns = active & (j < j_star)
-        return jnp.stack(laws.update(st.laws, p.law, list(u_j), x, learns))
+        return jnp.stack(laws.step(st.laws, p.law, x))
 
-    u_rows = jnp.stack([ui[:M] for ui in u], axis=1)
-    new = jax.vmap(one)(jnp.arange(M, dtype=jnp.int32), Y, Yd, Ydd, u_rows)  # (N + 1, n, B)
-    return tuple(jax.lax.dynamic_update_slice_in_dim(ui, new[:, i], 0, 0) for i, ui in enumerate(u))
+    return jax.vmap(one)(jnp.arange(M, dtype=jnp.int32), Y, Yd, Ydd)
+
+
+def update(st, p, m: Models, u, y, j_star, active) -> tuple:
+    """u_{k+1} (n arrays (samples, B)) from u_k and the trial's measured positions ``y``
+    (n arrays (samples, B)); ``j_star`` (B,) the trial's stop sample, N + 1 if none."""
+    M = st.N + 1
+    step = steps(st, p, m, y)
+    learns = active & (jnp.arange(M, dtype=jnp.int32)[:, None] < j_star)  # (N + 1, B): j < j*
+    return tuple(jax.lax.dynamic_update_slice_in_dim(ui, jnp.where(learns, ui[:M] + step[:, i], ui[:M]), 0, 0)
+                 for i, ui in enumerate(u))

@@ -152,11 +152,17 @@ def _problem(robot, estimate, algorithms, factors, run_kwargs) -> Problem:
                    reference=args.get("reference", batch.st.reference),
                    disturbance=args.get("disturbance", batch.st.disturbance),
                    torque_limit=None if not batch.st.actuator.limits else
-                   np.stack([np.asarray(x, np.float64) for x in batch.p.actuator.tau_max], axis=-1))
+                   np.stack([np.asarray(x, np.float64) for x in batch.p.actuator.tau_max], axis=-1),
+                   measurement=tuple((k, run_kwargs[k]) for k in MEASUREMENT_KEYS if k in run_kwargs))
 
 
+# the sensor and the random draws, which the surrogate measures with as the engine does
+MEASUREMENT_KEYS = ("sensor", "sensor_sigma", "sensor_quantum", "derivative", "savgol_window", "savgol_order",
+                     "derivative_cutoff", "seed", "eta_amplitude_sigma", "noise_torque_sigma", "noise_torque_cutoff",
+                     "initial_error_sigma")
 _PREPARE_KEYS = ("dt", "substeps", "eps", "mu", "bounds", "disturbance_scale", "T", "divergence_guard",
-                 "reference", "disturbance", "disturbance_placement", "co_margin", "dtype", "torque_limit")
+                 "reference", "disturbance", "disturbance_placement", "co_margin", "dtype", "torque_limit",
+                 *MEASUREMENT_KEYS)
 
 _COMPILED: dict = {}  # fingerprint -> compiled value-and-gradient of the vmapped objective
 
@@ -167,7 +173,9 @@ def _fingerprint(problem: Problem, s: SurrogateSettings, start: dict, S: int) ->
               problem.q_min, problem.q_max, problem.disturbance_scale, *start.values(),
               *(() if problem.torque_limit is None else (problem.torque_limit,))):
         h.update(np.ascontiguousarray(np.asarray(x, np.float64)).tobytes())
-    h.update(repr((problem.acceleration, problem.T, id(problem.reference), id(problem.disturbance), s, S)).encode())
+    h.update(repr((problem.acceleration, problem.T, id(problem.reference), id(problem.disturbance), s, S,
+                   [(k, np.asarray(v).tolist() if not isinstance(v, str) else v) for k, v in problem.measurement]
+                   )).encode())
     return h.hexdigest()
 
 

@@ -17,6 +17,12 @@ loop (3.1), disturbance (3.7), RK4 and learning law (3.2)) on its own sample gri
 * **Smooth error.** log S with S = (mean over samples and joints of |e_i(t_j)|^p)^(1/p),
   a soft max of the error for p = ``softmax_power`` (the goal (3.6) is a max).
 
+The config's actuator limits clip the command in the surrogate as in the engine, and
+its sensor measures there too: with an encoder, trial k of the K reads the noise of
+trial k (each run's key folded with k, as in the engine), the feedback sees the
+noisy positions and the law learns from the measured samples. A quantised reading
+passes the gradient straight through (:func:`jilc.engine.components.sensor.quantise`).
+
 Where no run is cut (``ilc``) its trials are the engine's to rounding, and with a
 sharp tau so are BEA's and CO's on a trial that is not cut (tests/test_tune.py,
 tests/test_smooth.py).
@@ -94,6 +100,7 @@ class Problem(NamedTuple):
     reference: Callable  # t -> (q_d, q'_d, q''_d), each (..., n)
     disturbance: Callable  # t -> eta, (..., n)
     torque_limit: np.ndarray | None = None  # (B, n) |u + u_fb| limits (docs/robust.md); None: none
+    measurement: tuple = ()  # the sensor's and the random draws' prepare options, (name, value) pairs
 
     @property
     def batch(self) -> int:
@@ -129,7 +136,8 @@ def _batch(problem: Problem, s: SurrogateSettings):
                        bounds=(problem.q_min, problem.q_max), disturbance_scale=problem.disturbance_scale,
                        T=problem.T, reference=problem.reference, disturbance=problem.disturbance,
                        disturbance_placement="acceleration" if problem.acceleration else "torque",
-                       torque_limit=problem.torque_limit)  # saturation inside the surrogate (clip)
+                       torque_limit=problem.torque_limit,  # saturation inside the surrogate (clip)
+                       **dict(problem.measurement))  # the encoder's noise and the draws, as the engine's
 
 
 def _diagonal(g: list, n: int) -> tuple:
@@ -138,22 +146,24 @@ def _diagonal(g: list, n: int) -> tuple:
 
 
 def make_trial(problem: Problem, s: SurrogateSettings):
-    """``trial(gains, u) -> (u_next, Iterate)`` for the runs of ``problem``.
+    """``trial(gains, u, k) -> (u_next, Iterate)`` for the runs of ``problem``.
 
     ``gains`` is a dict Kp, Kv, Lp, Lv of per-joint diagonals, each (n,) or (B, n);
-    ``u`` is the feed-forward (N + 1, B, n) on the surrogate's sample grid.
+    ``u`` is the feed-forward (N + 1, B, n) on the surrogate's sample grid; ``k`` the
+    trial index (the draws of trial k with an encoder or a trial-varying disturbance).
     """
     batch = _batch(problem, s)
     st, p0 = batch.st, batch.p
     n, B, N = problem.n, problem.batch, batch.st.N
 
-    def trial(gains, u):
+    def trial(gains, u, k=0):
         g = {k: [x[:, i] for i in range(n)] for k, v in gains.items()
              for x in [jnp.broadcast_to(jnp.asarray(v, st.dtype), (B, n))]}
         p = p0._replace(feedback=FeedbackParams(Kp=_diagonal(g["Kp"], n), Kv=_diagonal(g["Kv"], n)),
                         law=p0.law._replace(model_based=ModelBasedParams(Lp=_diagonal(g["Lp"], n), Lv=_diagonal(g["Lv"], n))))
         out = smooth_trial(st, p, tuple(u[..., i] for i in range(n)), s.sharpness,
-                           remat_sample=s.remat == "sample")
+                           remat_sample=s.remat == "sample",
+                           trial=jnp.full((B,), k, jnp.int32) if st.draws else None)  # trial k's draws
         u_next = jnp.stack(out.u_next, axis=-1)  # (N+1, B, n)
         e = jnp.stack(out.e, axis=-1)
         p_soft = s.softmax_power
@@ -179,9 +189,9 @@ def run_iterations(problem: Problem, s: SurrogateSettings, gains) -> Iterate:
     u0 = jnp.zeros((N + 1, problem.batch, problem.n), dtype)
 
     @jax.checkpoint
-    def iteration(u, _):
-        u_next, out = trial(gains, u)
+    def iteration(u, k):
+        u_next, out = trial(gains, u, k)
         return u_next, out
 
-    _, out = jax.lax.scan(iteration, u0, None, length=s.iterations)
+    _, out = jax.lax.scan(iteration, u0, jnp.arange(s.iterations, dtype=jnp.int32))
     return out

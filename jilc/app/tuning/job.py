@@ -28,7 +28,8 @@ from ...engine.gains import GAIN_FIELDS, Gains
 from ...engine.loop import run_ilc
 from ...results.atomic import atomic_write_text
 from ...results.rows import write_csv
-from ...tune.run import CheckSettings, TuneSettings, engine_table, mass_factors, trials_of, tune_gains
+from ...tune.run import (MEASUREMENT_KEYS, CheckSettings, TuneSettings, engine_table, mass_factors, trials_of,
+                         tune_gains)
 from ...tune.surrogate import SurrogateSettings
 
 __all__ = ["settings_of", "run_tuning", "preset_yaml", "format_verdict", "round_gains", "grid_best"]
@@ -218,6 +219,7 @@ def run_tuning(cfg: dict, outdir) -> dict:
                     max_iterations=kwargs["max_iterations"], disturbance_scale=kwargs["disturbance_scale"],
                     disturbance_placement=kwargs["disturbance_placement"], co_margin=kwargs["co_margin"],
                     bounds=kwargs["bounds"]),
+        surrogate=dict(measurement={k: kwargs[k] for k in MEASUREMENT_KEYS if k in kwargs}),  # what it measured with
         seconds=dict(tuner=res.seconds, compile=res.compile_seconds, total=time.perf_counter() - t0),
         config=cfg,
     )

@@ -22,12 +22,13 @@ from __future__ import annotations
 import dataclasses
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from .plant import OUTPUT, DisturbanceParams, Plant, placed
 from .q_filter import QParams
 
-__all__ = ["ExactSensor", "Encoder", "SensorParams", "DERIVATIVES", "measure", "read"]
+__all__ = ["ExactSensor", "Encoder", "SensorParams", "DERIVATIVES", "measure", "read", "quantise"]
 
 DERIVATIVES = ("central", "savgol", "lowpass")  # the learning update's q', q'' from measured samples
 
@@ -84,6 +85,19 @@ def read(kind, p: SensorParams | None, y, noise) -> list:
         return y
     out = [y[i] + noise[i] for i in range(len(y))]
     if kind.quantised:
-        out = [jnp.where(p.quantum[i] > 0, p.quantum[i] * jnp.round(out[i] / jnp.where(p.quantum[i] > 0, p.quantum[i], 1.0)),
-                         out[i]) for i in range(len(y))]
+        out = [quantise(out[i], p.quantum[i]) for i in range(len(y))]
     return out
+
+
+@jax.custom_jvp
+def quantise(x, delta):
+    """Q_delta(x) = delta round(x / delta) (delta = 0: x). Its derivative is taken as 1
+    (straight through: round's is 0 almost everywhere, which would hide the reading's
+    dependence on q from the gain tuner's gradient and the trial-level laws' J)."""
+    return jnp.where(delta > 0, delta * jnp.round(x / jnp.where(delta > 0, delta, 1.0)), x)
+
+
+@quantise.defjvp
+def _quantise_jvp(primals, tangents):
+    x, delta = primals
+    return quantise(x, delta), tangents[0]
