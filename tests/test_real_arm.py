@@ -479,7 +479,7 @@ def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_sho
 
 def test_the_committed_tuning_under_limits_ran_with_them_and_its_limit_binds():
     """docs/tuning_limited.json (docs/robust.md#the-tuner): the tuning ran with the torque
-    limit and the encoder's noise, its verdict has set 3, the grid's best and the tuned
+    limit and the encoder's noise (its surrogate too), its verdict has set 3, the grid's best and the tuned
     set for BEA and CO, and its limit clips set 3's BEA trials on the file's model."""
     import json
     from pathlib import Path
@@ -487,6 +487,8 @@ def test_the_committed_tuning_under_limits_ran_with_them_and_its_limit_binds():
     t = json.loads((Path(__file__).resolve().parents[1] / "docs" / "tuning_limited.json").read_text())
     arm = t["config"]["arm"]
     assert arm["sensor"] == "encoder" and arm["sensor_sigma"] > 0 and arm["torque_limit"] is not None
+    measured = t["surrogate"]["measurement"]  # the surrogate measured with the encoder too
+    assert measured["sensor"] == "encoder" and measured["sensor_sigma"] == arm["sensor_sigma"]
     assert {(v["set"], v["algorithm"]) for v in t["verdict"]} == {
         (s, a) for a in ("bea", "co") for s in ("set3", f"grid_{a}", "tuned")}
     robot, estimate, kw = jilc.calibrated_model()
