@@ -116,8 +116,8 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
     with jax.named_scope("observe"):
         alive = c.alive & ((j <= st.N) if on_grid is None else on_grid)  # samples past N only pad the last chunk
         y = measure(st.plant, p.plant.disturbance, sig[0], list(c.q), list(c.qd))[0]
-        if w is not None:
-            y = read(st.sensor, p.sensor, y, w.noise)  # the encoder's reading
+        if w is not None:  # the encoder's reading, one fusion for the joints (it has many users)
+            y = la.tie(read(st.sensor, p.sensor, y, w.noise))
         # ||e|| of the sampled output is materialised with the first stage (a square
         # root with several users would be a kernel of its own).
         norm_e = jnp.sqrt(sum((sig[0][0][i] - y[i]) ** 2 for i in range(n)))
@@ -125,7 +125,7 @@ def sample(st, p, m: Models, c: Carry, j, u_j, on_grid=None, w=None):
     if st.timing.digital:  # the controller's sample: (3.1) computed, held, delayed (components/timing.py)
         control = (j % st.timing.period) == 0
         if st.timing.estimate_velocity:
-            velocity = timing.velocity(st.timing, p.timing, c.hold, y, control, st.dt_eff)
+            velocity = la.tie(timing.velocity(st.timing, p.timing, c.hold, y, control, st.dt_eff))  # one fusion
             yd_fb = list(velocity[0])
         hold = lambda fb: timing.push(st.timing, p.timing, c.hold, fb, control)  # noqa: E731
     rate = (list(c.tau), j == 0) if st.actuator.rate else None  # the rate band around the last sample's torque
