@@ -454,9 +454,10 @@ def test_the_rate_limit_matches_the_numpy_reference(timing):
 
 
 def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_shows_it():
-    """docs/results/bench_realarm.json (docs/robust.md#throughput): ``after`` has every
-    variant of one run at batch 1024, ``before`` off and all; the page's ratios and its
-    verdict on the 70 % guard are the file's."""
+    """docs/results/bench_realarm.json (docs/robust.md#throughput): ``after`` and
+    ``before`` have every variant of one run at batch 1024; the page's ratios and its
+    verdict on the 70 % guard are the file's, and so are the huge-page rows'
+    (docs/performance.md): the same variants without and with the tunable."""
     import json
     from pathlib import Path
 
@@ -465,16 +466,22 @@ def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_sho
     record = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_realarm.json").read_text())
     after, before = record["after"]["real_arm"], record["before"]["real_arm"]
     assert [r["variant"] for r in after] == list(realarm.VARIANTS)
-    assert [r["variant"] for r in before] == ["off", "all"]
-    for rows in (after, before):
+    assert [r["variant"] for r in before] == list(realarm.VARIANTS)
+    huge = record["hugepages"]
+    assert "GLIBC_TUNABLES=glibc.malloc.hugetlb=1" in huge["command"]
+    assert [r["variant"] for r in huge["without"]["real_arm"]] == [r["variant"] for r in huge["with"]["real_arm"]]
+    for rows in (after, before, huge["without"]["real_arm"], huge["with"]["real_arm"]):
         assert {r["batch"] for r in rows} == {1024} and rows[0]["ratio_off"] == 1.0
         for r in rows:
             assert r["ratio_off"] == pytest.approx(r["trial_steps_per_s"] / rows[0]["trial_steps_per_s"])
     page = realarm.page(record)
     by = {r["variant"]: r for r in after}
-    assert page["after"]["ratio"] == by["all"]["ratio_off"] and page["before"]["ratio"] == before[1]["ratio_off"]
+    assert page["after"]["ratio"] == by["all"]["ratio_off"] and page["before"]["ratio"] == before[-1]["ratio_off"]
     assert page["meets"] == ("meets" if by["all"]["ratio_off"] >= 0.7 else "does not meet")
     assert by["torque_limit"]["saturated_fraction"] > 0 and by["all"]["saturated_fraction"] > 0
+    with_ = {r["variant"]: r["trial_steps_per_s"] for r in huge["with"]["real_arm"]}
+    for r in huge["without"]["real_arm"]:
+        assert page["hugepages"]["speedup"][r["variant"]] == pytest.approx(with_[r["variant"]] / r["trial_steps_per_s"])
 
 
 def test_the_committed_tuning_under_limits_ran_with_them_and_its_limit_binds():

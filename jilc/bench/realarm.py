@@ -197,5 +197,21 @@ def page(record: dict) -> dict:
     """What docs/robust.md renders of docs/results/bench_realarm.json (``before``: the
     bench at the commit before the changes, ``after``: at the commit of ``meta``)."""
     before, after = summary(record["before"]["real_arm"]), summary(record["after"]["real_arm"])
-    return dict(meta=record["meta"], before=before, after=after, table=table(record["after"]["real_arm"]),
-                guard=GUARD, meets="meets" if after["ratio"] >= GUARD else "does not meet")
+    out = dict(meta=record["meta"], before=before, after=after, table=table(record["after"]["real_arm"]),
+               guard=GUARD, meets="meets" if after["ratio"] >= GUARD else "does not meet")
+    if "hugepages" in record:  # the same bench with glibc's transparent huge pages (docs/performance.md)
+        h = record["hugepages"]
+        rows = {k: {r["variant"]: r["trial_steps_per_s"] for r in h[k]["real_arm"]} for k in ("without", "with")}
+        out["hugepages"] = dict(command=h["command"], variants=list(rows["without"]),
+                                speedup={v: rows["with"][v] / rows["without"][v] for v in rows["without"]},
+                                table=_hugepage_table(rows))
+    return out
+
+
+def _hugepage_table(rows: dict) -> str:
+    """The markdown table of the bench without and with glibc's huge pages."""
+    lines = ["| variant | without [trial-steps/s] | with [trial-steps/s] | with / without |", "|---|---|---|---|"]
+    for v, a in rows["without"].items():
+        b = rows["with"][v]
+        lines.append(f"| {LABELS.get(v, v)} | {a:.3g} | {b:.3g} | {b / a:.2f} |")
+    return "\n".join(lines)
