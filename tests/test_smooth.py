@@ -87,3 +87,27 @@ def test_the_surrogate_measures_with_the_engines_encoder():
     assert np.abs(np.asarray(u_next) - np.asarray(u_other)).max() > 1e-3 * np.abs(u1).max()  # trial 1's noise
     assert np.abs(np.asarray(u_next) - np.asarray(u_exact)).max() > 1e-3 * np.abs(u1).max()  # the noise matters
     assert np.all(np.isfinite(np.asarray(grad))) and np.abs(np.asarray(grad)).max() > 0
+
+
+def test_the_surrogate_draws_the_engines_trial_varying_disturbances():
+    """eta's amplitude, the noise torque and the initial-state error of trial 0 are the
+    engine's in the surrogate: with a sharp stop its u_1 is the engine's."""
+    import jax
+
+    robot, estimate, kw = jilc.calibrated_model()
+    kw = {**kw, **CASE, "eta_amplitude_sigma": 0.2, "noise_torque_sigma": 0.05, "noise_torque_cutoff": 5.0,
+          "initial_error_sigma": 1e-3, "seed": 5}
+    algos = ["bea", "co"]
+    u1, _ = _engine_u1(robot, estimate, algos, kw)
+    trial, N = make_trial(_problem(robot, estimate, algos, np.ones((1, 3)), kw),
+                          SurrogateSettings(dt=kw["dt"], sharpness=1e-6))
+    plain, _ = make_trial(_problem(robot, estimate, algos, np.ones((1, 3)), {**kw, "eta_amplitude_sigma": 0.0,
+                                                                            "noise_torque_sigma": 0.0,
+                                                                            "initial_error_sigma": 0.0}),
+                          SurrogateSettings(dt=kw["dt"], sharpness=1e-6))
+    gains = {f: np.diag(np.asarray(getattr(jilc.paper_gains("set2"), f))) for f in jilc.Gains._fields}
+    with jax.enable_x64(True):
+        u_next, _ = jax.jit(trial)(gains, np.zeros((N + 1, 2, 3)), 0)
+        u_plain, _ = jax.jit(plain)(gains, np.zeros((N + 1, 2, 3)))
+    np.testing.assert_allclose(np.asarray(u_next), u1, rtol=0, atol=TOL * np.abs(u1).max())
+    assert np.abs(np.asarray(u_next) - np.asarray(u_plain)).max() > 1e-3 * np.abs(u1).max()  # the draws matter
