@@ -117,7 +117,8 @@ def smooth_trial(st, p, u, tau: float, *, record: bool = False, remat_sample: bo
       tau: the sigmoid's width on the margin [rad].
       record: also emit the measured output, its rates and the command per sample.
       remat_sample: ``jax.checkpoint`` each sample (less memory in reverse mode).
-      trial: (B,) int, each run's trial index k (a batch with random draws), else None.
+      trial: (B,) int, each run's trial index k: a batch with random draws draws
+        trial k's; None draws nothing (the noise-free trial, the linearised map's).
 
     Returns:
       :class:`SmoothSample` whose leaves have the sample axis first: (N + 1, B);
@@ -125,9 +126,7 @@ def smooth_trial(st, p, u, tau: float, *, record: bool = False, remat_sample: bo
     """
     M = st.N + 1
     draws = None
-    if st.draws:
-        if trial is None:
-            raise ValueError("trial: a batch with random draws needs each run's trial index")
+    if st.draws and trial is not None:
         draws = randomness.draw(st, p, jnp.asarray(trial, jnp.int32))
         p = randomness.with_amplitude(p, draws)  # this trial's amplitude of eta
     m = models(st, p)
