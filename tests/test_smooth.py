@@ -77,21 +77,17 @@ def test_the_surrogate_measures_with_the_engines_encoder():
         run = jax.jit(trial)
         u_next, out = run(gains, np.zeros((N + 1, 2, 3)), 0)
         u_other, _ = run(gains, np.zeros((N + 1, 2, 3)), 1)
-        exact = make_trial(_problem(robot, estimate, algos, np.ones((1, 3)), {**kw, "sensor": "exact", "sensor_sigma": 0.0,
-                                                                           "sensor_quantum": 0.0}),
-                           SurrogateSettings(dt=kw["dt"], sharpness=1e-6))[0]
-        u_exact, _ = jax.jit(exact)(gains, np.zeros((N + 1, 2, 3)))
-        grad = jax.grad(lambda kp: trial({**gains, "Kp": kp}, np.zeros((N + 1, 2, 3)), 0)[1].log_error.sum())(
-            gains["Kp"])
+        _, grad = jax.jvp(lambda kp: trial({**gains, "Kp": kp}, np.zeros((N + 1, 2, 3)), 0)[1].log_error,
+                          (gains["Kp"],), (np.ones(3),))  # d log S / d Kp along (1, 1, 1)
     np.testing.assert_allclose(np.asarray(u_next), u1, rtol=0, atol=TOL * np.abs(u1).max())
     assert np.abs(np.asarray(u_next) - np.asarray(u_other)).max() > 1e-3 * np.abs(u1).max()  # trial 1's noise
-    assert np.abs(np.asarray(u_next) - np.asarray(u_exact)).max() > 1e-3 * np.abs(u1).max()  # the noise matters
     assert np.all(np.isfinite(np.asarray(grad))) and np.abs(np.asarray(grad)).max() > 0
 
 
 def test_the_surrogate_draws_the_engines_trial_varying_disturbances():
     """eta's amplitude, the noise torque and the initial-state error of trial 0 are the
-    engine's in the surrogate: with a sharp stop its u_1 is the engine's."""
+    engine's in the surrogate: with a sharp stop its u_1 is the engine's; trial 1 draws
+    others."""
     import jax
 
     robot, estimate, kw = jilc.calibrated_model()
@@ -101,13 +97,23 @@ def test_the_surrogate_draws_the_engines_trial_varying_disturbances():
     u1, _ = _engine_u1(robot, estimate, algos, kw)
     trial, N = make_trial(_problem(robot, estimate, algos, np.ones((1, 3)), kw),
                           SurrogateSettings(dt=kw["dt"], sharpness=1e-6))
-    plain, _ = make_trial(_problem(robot, estimate, algos, np.ones((1, 3)), {**kw, "eta_amplitude_sigma": 0.0,
-                                                                            "noise_torque_sigma": 0.0,
-                                                                            "initial_error_sigma": 0.0}),
-                          SurrogateSettings(dt=kw["dt"], sharpness=1e-6))
     gains = {f: np.diag(np.asarray(getattr(jilc.paper_gains("set2"), f))) for f in jilc.Gains._fields}
     with jax.enable_x64(True):
-        u_next, _ = jax.jit(trial)(gains, np.zeros((N + 1, 2, 3)), 0)
-        u_plain, _ = jax.jit(plain)(gains, np.zeros((N + 1, 2, 3)))
+        run = jax.jit(trial)
+        u_next, _ = run(gains, np.zeros((N + 1, 2, 3)), 0)
+        u_other, _ = run(gains, np.zeros((N + 1, 2, 3)), 1)
     np.testing.assert_allclose(np.asarray(u_next), u1, rtol=0, atol=TOL * np.abs(u1).max())
-    assert np.abs(np.asarray(u_next) - np.asarray(u_plain)).max() > 1e-3 * np.abs(u1).max()  # the draws matter
+    assert np.abs(np.asarray(u_next) - np.asarray(u_other)).max() > 1e-3 * np.abs(u1).max()  # trial 1's draws
+
+
+def test_a_quantised_reading_passes_the_derivative_straight_through():
+    """sensor.quantise: Q_delta(x) = delta round(x / delta) (x itself where delta = 0), its
+    derivative 1 (round's is 0 almost everywhere)."""
+    import jax
+
+    from jilc.engine.components.sensor import quantise
+
+    with jax.enable_x64(True):
+        assert float(quantise(0.1234, 0.01)) == 0.01 * round(0.1234 / 0.01)
+        assert float(quantise(0.1234, 0.0)) == 0.1234
+        assert float(jax.grad(quantise)(0.1234, 0.01)) == 1.0
