@@ -23,18 +23,26 @@ def _engine_u1(robot, estimate, algos, kw):
     return states[0], res  # (N+1, B, n)
 
 
+SET2 = {f: np.diag(np.asarray(getattr(jilc.paper_gains("set2"), f))) for f in jilc.Gains._fields}  # per-joint
+
+
+def _case(algos, sharpness, **extra):
+    """(engine's u_1, its result, the surrogate's trial, N) of set 2 on ``algos`` with the
+    calibrated model at CASE plus ``extra`` run_ilc settings."""
+    robot, estimate, kw = jilc.calibrated_model()
+    kw = {**kw, **CASE, **extra}
+    u1, res = _engine_u1(robot, estimate, algos, kw)
+    trial, N = make_trial(_problem(robot, estimate, algos, np.ones((1, 3)), kw),
+                          SurrogateSettings(dt=kw["dt"], sharpness=sharpness))
+    return u1, res, trial, N
+
+
 def test_the_surrogate_with_a_sharp_stop_is_the_engines_trial_for_bea_and_co():
     import jax
 
-    robot, estimate, kw = jilc.calibrated_model()
-    kw = {**kw, **CASE}
-    algos = ["bea", "co"]
-    u1, res = _engine_u1(robot, estimate, algos, kw)
-    problem = _problem(robot, estimate, algos, np.ones((1, 3)), kw)
-    trial, N = make_trial(problem, SurrogateSettings(dt=kw["dt"], sharpness=1e-6))
-    gains = {f: np.diag(np.asarray(getattr(jilc.paper_gains("set2"), f))) for f in jilc.Gains._fields}
+    u1, res, trial, N = _case(["bea", "co"], 1e-6)
     with jax.enable_x64(True):
-        u_next, out = jax.jit(trial)(gains, np.zeros((N + 1, 2, 3)))
+        u_next, out = jax.jit(trial)(SET2, np.zeros((N + 1, 2, 3)))
     np.testing.assert_allclose(np.asarray(u_next), u1, rtol=0, atol=TOL * np.abs(u1).max())
     np.testing.assert_array_equal(np.asarray(out.cut), 0.0)
     np.testing.assert_allclose(np.asarray(out.max_abs_error), res.max_abs_error[:, 0].max(axis=-1), rtol=TOL)
@@ -45,14 +53,9 @@ def test_a_blunt_stop_weighs_learning_by_the_margin():
     scaled per sample by w_j in (0, 1), never above it."""
     import jax
 
-    robot, estimate, kw = jilc.calibrated_model()
-    kw = {**kw, **CASE}
-    u1, _ = _engine_u1(robot, estimate, ["bea"], kw)
-    problem = _problem(robot, estimate, ["bea"], np.ones((1, 3)), kw)
-    trial, N = make_trial(problem, SurrogateSettings(dt=kw["dt"], sharpness=0.5))
-    gains = {f: np.diag(np.asarray(getattr(jilc.paper_gains("set2"), f))) for f in jilc.Gains._fields}
+    u1, _, trial, N = _case(["bea"], 0.5)
     with jax.enable_x64(True):
-        u_next, out = jax.jit(trial)(gains, np.zeros((N + 1, 1, 3)))
+        u_next, out = jax.jit(trial)(SET2, np.zeros((N + 1, 1, 3)))
     ratio = np.asarray(u_next)[1:, 0] / u1[1:, 0]
     w = ratio[np.abs(u1[1:, 0]) > 1e-6]
     assert np.all(w > 0.0) and np.all(w < 1.0)
@@ -65,20 +68,14 @@ def test_the_surrogate_measures_with_the_engines_encoder():
     engine's; trial 1 draws other noise, and a quantised reading keeps a gradient."""
     import jax
 
-    robot, estimate, kw = jilc.calibrated_model()
-    kw = {**kw, **CASE, "sensor": "encoder", "sensor_sigma": 1e-3, "sensor_quantum": 1e-4, "savgol_window": 7,
-          "seed": 3}
-    algos = ["bea", "co"]
-    u1, res = _engine_u1(robot, estimate, algos, kw)
-    problem = _problem(robot, estimate, algos, np.ones((1, 3)), kw)
-    trial, N = make_trial(problem, SurrogateSettings(dt=kw["dt"], sharpness=1e-6))
-    gains = {f: np.diag(np.asarray(getattr(jilc.paper_gains("set2"), f))) for f in jilc.Gains._fields}
+    u1, _, trial, N = _case(["bea", "co"], 1e-6, sensor="encoder", sensor_sigma=1e-3, sensor_quantum=1e-4,
+                            savgol_window=7, seed=3)
     with jax.enable_x64(True):
         run = jax.jit(trial)
-        u_next, out = run(gains, np.zeros((N + 1, 2, 3)), 0)
-        u_other, _ = run(gains, np.zeros((N + 1, 2, 3)), 1)
-        _, grad = jax.jvp(lambda kp: trial({**gains, "Kp": kp}, np.zeros((N + 1, 2, 3)), 0)[1].log_error,
-                          (gains["Kp"],), (np.ones(3),))  # d log S / d Kp along (1, 1, 1)
+        u_next, out = run(SET2, np.zeros((N + 1, 2, 3)), 0)
+        u_other, _ = run(SET2, np.zeros((N + 1, 2, 3)), 1)
+        _, grad = jax.jvp(lambda kp: trial({**SET2, "Kp": kp}, np.zeros((N + 1, 2, 3)), 0)[1].log_error,
+                          (SET2["Kp"],), (np.ones(3),))  # d log S / d Kp along (1, 1, 1)
     np.testing.assert_allclose(np.asarray(u_next), u1, rtol=0, atol=TOL * np.abs(u1).max())
     assert np.abs(np.asarray(u_next) - np.asarray(u_other)).max() > 1e-3 * np.abs(u1).max()  # trial 1's noise
     assert np.all(np.isfinite(np.asarray(grad))) and np.abs(np.asarray(grad)).max() > 0
@@ -90,18 +87,12 @@ def test_the_surrogate_draws_the_engines_trial_varying_disturbances():
     others."""
     import jax
 
-    robot, estimate, kw = jilc.calibrated_model()
-    kw = {**kw, **CASE, "eta_amplitude_sigma": 0.2, "noise_torque_sigma": 0.05, "noise_torque_cutoff": 5.0,
-          "initial_error_sigma": 1e-3, "seed": 5}
-    algos = ["bea", "co"]
-    u1, _ = _engine_u1(robot, estimate, algos, kw)
-    trial, N = make_trial(_problem(robot, estimate, algos, np.ones((1, 3)), kw),
-                          SurrogateSettings(dt=kw["dt"], sharpness=1e-6))
-    gains = {f: np.diag(np.asarray(getattr(jilc.paper_gains("set2"), f))) for f in jilc.Gains._fields}
+    u1, _, trial, N = _case(["bea", "co"], 1e-6, eta_amplitude_sigma=0.2, noise_torque_sigma=0.05,
+                            noise_torque_cutoff=5.0, initial_error_sigma=1e-3, seed=5)
     with jax.enable_x64(True):
         run = jax.jit(trial)
-        u_next, _ = run(gains, np.zeros((N + 1, 2, 3)), 0)
-        u_other, _ = run(gains, np.zeros((N + 1, 2, 3)), 1)
+        u_next, _ = run(SET2, np.zeros((N + 1, 2, 3)), 0)
+        u_other, _ = run(SET2, np.zeros((N + 1, 2, 3)), 1)
     np.testing.assert_allclose(np.asarray(u_next), u1, rtol=0, atol=TOL * np.abs(u1).max())
     assert np.abs(np.asarray(u_next) - np.asarray(u_other)).max() > 1e-3 * np.abs(u1).max()  # trial 1's draws
 
