@@ -13,8 +13,8 @@ the hashes of 2c and 2c + 1 keyed by the stream's two words (two rounds of Wello
 the Box-Muller pair sqrt(-2 ln u1) (cos 2 pi u2, sin 2 pi u2) is samples 2m and
 2m + 1 (m = j // 2), the cosine and sine from one range reduction
 (:func:`jilc.model._linalg.sincos`). It is written in the batch's layout (samples,
-n, B), so no transpose follows it, and costs a hash and half a logarithm, square root, cosine and
-sine per normal (threefry's normal: twenty rounds per 64 bits and an erfinv;
+n, B), so no transpose follows it, and costs a hash and half a logarithm, square
+root, cosine and sine per normal (threefry's normal: twenty rounds per 64 bits and an erfinv;
 docs/robust.md#throughput). A run's draws therefore depend on its seed, its trial
 index and the sample and joint only: they are the same alone, in a batch, in a
 sub-batch or resumed from a checkpoint. The draws of a trial are made before its

@@ -20,7 +20,6 @@ and delta are per-run leaves, so a sweep over noise levels is one compiled call.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import NamedTuple
 
 import jax
@@ -90,21 +89,14 @@ def read(kind, p: SensorParams | None, y, noise) -> list:
     return out
 
 
+@jax.custom_jvp
 def quantise(x, delta):
     """Q_delta(x) = delta round(x / delta) (delta = 0: x). Its derivative is taken as 1
     (straight through: round's is 0 almost everywhere, which would hide the reading's
     dependence on q from the gain tuner's gradient and the trial-level laws' J)."""
-    return _straight_through()(x, delta)
-
-
-def _round_to(x, delta):
     return jnp.where(delta > 0, delta * jnp.round(x / jnp.where(delta > 0, delta, 1.0)), x)
 
 
-@functools.cache
-def _straight_through():
-    """:func:`_round_to` with the identity as its derivative, made at the first call,
-    not when jilc is imported (importing jilc builds no JAX objects)."""
-    f = jax.custom_jvp(_round_to)
-    f.defjvp(lambda primals, tangents: (f(*primals), tangents[0]))
-    return f
+@quantise.defjvp
+def _quantise_jvp(primals, tangents):
+    return quantise(*primals), tangents[0]
