@@ -20,6 +20,7 @@ and delta are per-run leaves, so a sweep over noise levels is one compiled call.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
@@ -89,14 +90,23 @@ def read(kind, p: SensorParams | None, y, noise) -> list:
     return out
 
 
-@jax.custom_jvp
 def quantise(x, delta):
     """Q_delta(x) = delta round(x / delta) (delta = 0: x). Its derivative is taken as 1
     (straight through: round's is 0 almost everywhere, which would hide the reading's
     dependence on q from the gain tuner's gradient and the trial-level laws' J)."""
+    return _straight_through()(x, delta)
+
+
+def _round_to(x, delta):
     return jnp.where(delta > 0, delta * jnp.round(x / jnp.where(delta > 0, delta, 1.0)), x)
 
 
-@quantise.defjvp
-def _quantise_jvp(primals, tangents):
-    return quantise(*primals), tangents[0]
+@functools.cache
+def _straight_through():
+    """:func:`_round_to` with the identity as its derivative, built at the first call: an
+    object built when jilc is imported moves the heap that XLA later places the
+    engine's buffers in, and the speed of a large one-device batch depends on where
+    they fall."""
+    f = jax.custom_jvp(_round_to)
+    f.defjvp(lambda primals, tangents: (f(*primals), tangents[0]))
+    return f
