@@ -180,3 +180,18 @@ def test_the_compiled_iteration_calls_no_sine_or_cosine(B):
     ops = re.findall(r"= \S+ (sine|cosine|tan|exponential)\(", text)
     assert "sine" not in ops and "cosine" not in ops and "tan" not in ops
     assert 0 < ops.count("exponential")
+
+
+def test_the_encoders_draws_call_no_sine_or_cosine():
+    """The Box-Muller pair's cosine and sine are _linalg.sincos's polynomials from one
+    range reduction (components/randomness.py; docs/robust.md#throughput), not XLA's."""
+    import jax
+
+    from jilc.engine.components import randomness
+
+    with jax.enable_x64(True):
+        keys = jnp.zeros((4, 2), jnp.uint32)
+        text = jax.jit(randomness.sample_normals, static_argnums=(1, 2, 3)).lower(
+            keys, 16, 3, jnp.float64).compile().as_text()
+    ops = re.findall(r"= \S+ (sine|cosine|log)\(", text)
+    assert "sine" not in ops and "cosine" not in ops and "log" in ops
