@@ -111,6 +111,43 @@ def test_the_lowpass_derivative_is_filtfilt_then_central_differences():
         np.testing.assert_allclose(np.asarray(ydd)[:, :, b], ref, rtol=1e-7, atol=1e-7 * np.abs(ref).max())
 
 
+@pytest.mark.parametrize("derivative", ["savgol", "central", "lowpass"])
+def test_the_update_in_blocks_is_the_update_of_every_sample_at_once(model, derivative):
+    """measured.update (blocks of UPDATE_BLOCK samples, a remainder, the two ends) adds
+    measured.steps (every sample at once) where j < j*, to rounding; 1,001 samples:
+    15 blocks of 64 and a remainder of 20 between the ends' 10 each (window 21)."""
+    from jilc.engine.measured import steps, update
+    from jilc.engine.thresholds import UPDATE_BLOCK
+    from jilc.engine.trial import models
+
+    robot, estimate, kw = model
+    B = 5
+    extra = dict(derivative_cutoff=20.0) if derivative == "lowpass" else {}
+    batch = prepare(robot, estimate, _gains(["set1", "set2", "set3", "set1", "set2"]), ["bea", "co", "ilc", "bea", "co"],
+                    **{**kw, "dt": 2e-3, "T": 2.0}, sensor="encoder", derivative=derivative, **extra)
+    st, p = batch.st, batch.p
+    M = st.N + 1
+    assert M == 1001 and UPDATE_BLOCK == 64
+    rng = np.random.default_rng(4)
+    t = np.arange(st.samples)[:, None] * st.dt_eff
+    with jax.enable_x64(True):
+        y = tuple(jnp.asarray(np.sin((i + 1) * t + np.arange(B)) + 1e-4 * rng.normal(size=(st.samples, B)))
+                  for i in range(st.n))
+        u = tuple(jnp.asarray(rng.normal(size=(st.samples, B))) for _ in range(st.n))
+        j_star = jnp.asarray([M, 5, 500, M - 3, 0], jnp.int32)  # whole, in the head, mid-block, in the tail, none
+        active = jnp.asarray([True, True, True, True, False])
+        ours = jax.jit(lambda p, u, y: update(st, p, models(st, p), u, y, j_star, active))(p, u, y)
+        step = np.asarray(jax.jit(lambda p, y: steps(st, p, models(st, p), y))(p, y))  # (M, n, B)
+    learns = np.asarray(active) & (np.arange(M)[:, None] < np.asarray(j_star))
+    for i in range(st.n):
+        ref = np.array(u[i])
+        ref[:M] = np.where(learns, ref[:M] + step[:, i], ref[:M])
+        np.testing.assert_allclose(np.asarray(ours[i]), ref, rtol=0, atol=1e-12 * np.abs(step).max())
+        assert np.array_equal(np.asarray(ours[i])[M:], np.asarray(u[i])[M:])  # the padding keeps u_k
+        assert np.array_equal(np.asarray(ours[i])[:, 4], np.asarray(u[i])[:, 4])  # an inactive run
+        assert np.array_equal(np.asarray(ours[i])[5:, 1], np.asarray(u[i])[5:, 1])  # j >= j*
+
+
 def test_quantisation_rounds_to_the_encoders_resolution():
     p = SensorParams(sigma=(), quantum=(jnp.array([0.01, 0.0]),))
     y = read(Encoder(quantised=True), p, [jnp.array([0.0149, 0.0149])], [jnp.array([0.0002, 0.0])])
@@ -359,6 +396,31 @@ def test_the_per_sample_normals_are_gaussian_and_depend_on_the_key_sample_and_jo
         assert scipy.stats.kstest(big[:, i], "norm").pvalue > 0.01
         assert scipy.stats.kstest(big[i::2].ravel(), "norm").pvalue > 0.01
     assert abs(np.corrcoef(big[0::2, 0], big[1::2, 0])[0, 1]) < 4 / np.sqrt(10000)  # the pair's two
+
+
+def test_the_scans_chunks_draw_the_noise_of_the_trial_long_draw(model):
+    """The engine's trial draws the sensor's noise chunk by chunk (randomness.draw with
+    in_scan, then sample_block): every chunk's rows are those of the trial-long draw,
+    equal, and a block from an even start is those rows of sample_normals."""
+    robot, estimate, kw = model
+    batch = prepare(robot, estimate, _gains(["set1"] * 3), "bea", **{**kw, "dt": 2e-3, "T": 2.0},
+                    sensor="encoder", sensor_sigma=np.array([1e-4, 1e-3, 0.0])[:, None] * np.ones(3),
+                    seed=np.array([1, 2, 3]))
+    st, p = batch.st, batch.p
+    with jax.enable_x64(True):
+        k = jnp.asarray([4, 0, 7], jnp.int32)
+        full = jax.jit(lambda p, k: randomness.draw(st, p, k))(p, k)
+        lazy = jax.jit(lambda p, k: randomness.draw(st, p, k, in_scan=True))(p, k)
+        block = jax.jit(lambda p, d, s: randomness.sample_block(st, p, d, s, st.chunk))
+        assert lazy.noise is None and lazy.noise_keys.shape == (3, 2) and (st.chunk, st.samples) == (16, 1008)
+        for start in range(0, st.samples, st.chunk):
+            rows = block(p, lazy, start)
+            for i in range(st.n):
+                assert np.array_equal(np.asarray(rows.noise[i]), np.asarray(full.noise[i])[start: start + st.chunk])
+        keys = jnp.asarray([[1, 2], [3, 4]], jnp.uint32)
+        normals = jax.jit(randomness.sample_normals, static_argnums=(1, 2, 3))
+        some = jax.jit(lambda s: randomness.sample_normals(keys, 6, 3, jnp.float64, start=s))(jnp.int32(10))
+        assert np.array_equal(np.asarray(some), np.asarray(normals(keys, 16, 3, jnp.float64))[10:16])
 
 
 def test_the_real_arm_bench_times_every_option_off_and_on_in_one_run():

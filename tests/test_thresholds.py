@@ -45,8 +45,8 @@ def test_each_threshold_is_one_line_with_what_it_trades_and_where_it_is_checked(
 def test_docs_performance_explains_every_threshold_with_its_value():
     for name in thresholds.__all__:
         assert f"`{name}" in PERFORMANCE, name
-    assert (thresholds.UNROLL_SUBSTEPS, thresholds.CHUNK, thresholds.SMALL_BATCH, thresholds.SMALL_CHUNK) == (
-        2, 256, 4, 16)
+    assert (thresholds.UNROLL_SUBSTEPS, thresholds.CHUNK, thresholds.SMALL_BATCH, thresholds.SMALL_CHUNK,
+            thresholds.UPDATE_BLOCK) == (2, 256, 4, 16, 64)
     assert (thresholds.SLICE_BYTES, thresholds.PIPELINE_BATCH, thresholds.PIPELINE_RUNS,
             thresholds.PIPELINE_BYTES) == (512, 4, 32, 2 ** 30)
     assert (thresholds.SHARD_BATCH, thresholds.QUEUE_RUNS, thresholds.HOIST_RUNS, thresholds.HOIST_BYTES) == (

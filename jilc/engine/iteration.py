@@ -34,7 +34,7 @@ __all__ = ["batched_iteration", "compile_count"]
 
 def _one_iteration(st: Static, p: Params, u, active, last, record, learn, q_base, trial=None):
     """:func:`batched_iteration` of the runs at hand (all of them, or one device's)."""
-    draws = randomness.draw(st, p, trial) if st.draws else None
+    draws = randomness.draw(st, p, trial, in_scan=True) if st.draws else None
     p = randomness.with_amplitude(p, draws)  # this trial's amplitude of eta
     y = None
     if learn and st.sensor.offline:  # the update from the trial's measured samples

@@ -12,13 +12,14 @@ from __future__ import annotations
 __all__ = ["UNROLL_SUBSTEPS", "CHUNK", "SMALL_BATCH", "SMALL_CHUNK", "SLICE_BYTES", "PIPELINE_BATCH",
            "PIPELINE_RUNS", "PIPELINE_BYTES", "SHARD_BATCH", "QUEUE_RUNS", "HOIST_RUNS", "HOIST_BYTES",
            "ALIAS_BYTES", "ALIAS_PAD_RUNS", "ALIAS_MIN_RUNS", "RECORD_GRID_BYTES", "STREAM_BATCH",
-           "STREAM_LANES"]
+           "STREAM_LANES", "UPDATE_BLOCK"]
 
 # --- a trial's compiled code (engine/trial.py, engine/batch.py) -----------------------
 UNROLL_SUBSTEPS = 2  # substeps written out (more: a fori_loop): speed against compile time; bench --substeps
 CHUNK = 256  # samples per scan chunk: a cut trial's extra samples against per-chunk tests; bench batch 1024
 SMALL_BATCH = 4  # batches up to this many runs scan chunks of SMALL_CHUNK, larger ones of CHUNK; bench batch 1
 SMALL_CHUNK = 16  # slices of u under 512 B (kernels run in the caller's thread) against chunk cost; bench batch 1
+UPDATE_BLOCK = 64  # samples per block of an encoder's update: temporaries reused against 2 w // 2 rows re-read; bench --real-arm
 
 # --- pipelined trials (engine/pipeline.py, planner.pipeline_width) --------------------
 SLICE_BYTES = 512  # the pipeline's slices of u at XLA's in-thread bound against steps per chunk; test_pipeline.py

@@ -38,7 +38,7 @@ from .closed_loop import Models, advance, models, stage
 from .components import laws
 from .components.registry import select
 from .components import timing
-from .components.randomness import sample_rows
+from .components.randomness import sample_block
 from .components.sensor import measure, read
 from .signals import signals, stage_signals
 from .statistics import excursions, no_excursion, observe, reached_goal, trial_stats, update_statistics
@@ -195,7 +195,6 @@ def make_trial(st):
         C = st.chunk
         m = models(st, p)
         table = packing(st, active)
-        rows = sample_rows(draws)
 
         def body(packed, xs):
             j, u_j, w_j = xs
@@ -212,8 +211,7 @@ def make_trial(st):
             start = k * C
             js = start + jnp.arange(C, dtype=jnp.int32)
             u_c = tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in u)
-            w_c = None if rows is None else jax.tree_util.tree_map(
-                lambda x: jax.lax.dynamic_slice_in_dim(x, start, C), rows)
+            w_c = sample_block(st, p, draws, start, C)  # the chunk's rows of the draws
             packed, rows_c = jax.lax.scan(body, packed, (js, u_c, w_c))
             at = n if learn else 0  # the recorded rows' first index
             u_c = tuple(rows_c[:, i] for i in range(n)) if learn else None

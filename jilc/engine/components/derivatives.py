@@ -24,7 +24,7 @@ import numpy as np
 
 from . import q_filter
 
-__all__ = ["savgol_weights", "savgol", "rates"]
+__all__ = ["savgol_weights", "savgol", "savgol_inner", "savgol_ends", "fit", "prefilter", "rates"]
 
 
 def savgol_weights(window: int, polyorder: int, deriv: int, dt: float, at=None) -> np.ndarray:
@@ -43,21 +43,44 @@ def savgol_weights(window: int, polyorder: int, deriv: int, dt: float, at=None) 
     return basis @ coef / dt ** deriv
 
 
-def savgol(y, window: int, polyorder: int, deriv: int, dt: float):
-    """The Savitzky-Golay derivative of ``y`` (M, ...) along axis 0 (``mode="interp"``)."""
-    M, half = y.shape[0], window // 2
+def savgol_inner(y, window: int, polyorder: int, deriv: int, dt: float):
+    """The Savitzky-Golay derivative of ``y`` (L, ...) along axis 0 at the centres of its
+    L - window + 1 full windows (samples window // 2 .. L - window // 2 - 1)."""
+    M = y.shape[0]
     c = savgol_weights(window, polyorder, deriv, dt)[0]
-    inner = sum(float(c[k]) * y[k: M - window + 1 + k] for k in range(window))
+    return sum(float(c[k]) * y[k: M - window + 1 + k] for k in range(window))
+
+
+def savgol_ends(y, window: int, polyorder: int, deriv: int, dt: float) -> tuple:
+    """(head, tail): the derivative at the first and last window // 2 samples of ``y``
+    (M, ...), from the fit over its first (last) window (``mode="interp"``)."""
+    M, half = y.shape[0], window // 2
     head_w = savgol_weights(window, polyorder, deriv, dt, np.arange(half) - half)  # (half, window)
     tail_w = savgol_weights(window, polyorder, deriv, dt, np.arange(1, half + 1))
-    head = jnp.tensordot(jnp.asarray(head_w, y.dtype), y[:window], axes=1)
-    tail = jnp.tensordot(jnp.asarray(tail_w, y.dtype), y[M - window:], axes=1)
-    return jnp.concatenate([head, inner, tail])
+    return (jnp.tensordot(jnp.asarray(head_w, y.dtype), y[:window], axes=1),
+            jnp.tensordot(jnp.asarray(tail_w, y.dtype), y[M - window:], axes=1))
+
+
+def savgol(y, window: int, polyorder: int, deriv: int, dt: float):
+    """The Savitzky-Golay derivative of ``y`` (M, ...) along axis 0 (``mode="interp"``)."""
+    head, tail = savgol_ends(y, window, polyorder, deriv, dt)
+    return jnp.concatenate([head, savgol_inner(y, window, polyorder, deriv, dt), tail])
+
+
+def fit(kind) -> tuple:
+    """(window, polyorder) of the sensor's derivative: its Savitzky-Golay fit, or the
+    quadratic through three samples (central differences, also after the low-pass)."""
+    return (kind.window, kind.polyorder) if kind.derivative == "savgol" else (3, 2)
+
+
+def prefilter(kind, p, y):
+    """``y`` (M, n, B) as the derivative filter fits it: low-passed (zero phase) for
+    ``lowpass``, as measured otherwise."""
+    return q_filter.filtfilt(2, p.lowpass, y) if kind.derivative == "lowpass" else y
 
 
 def rates(kind, p, y, dt: float) -> tuple:
     """(y', y'') of the measured samples ``y`` (M, n, B) by the sensor's ``derivative``."""
-    if kind.derivative == "lowpass":
-        y = q_filter.filtfilt(2, p.lowpass, y)
-    window, order = (kind.window, kind.polyorder) if kind.derivative == "savgol" else (3, 2)
+    y = prefilter(kind, p, y)
+    window, order = fit(kind)
     return savgol(y, window, order, 1, dt), savgol(y, window, order, 2, dt)

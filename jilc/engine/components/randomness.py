@@ -18,7 +18,9 @@ root, cosine and sine per normal (threefry's normal: twenty rounds per 64 bits a
 docs/robust.md#throughput). A run's draws therefore depend on its seed, its trial
 index and the sample and joint only: they are the same alone, in a batch, in a
 sub-batch or resumed from a checkpoint. The draws of a trial are made before its
-scan (:func:`draw`) and the scan reads sample j's row.
+scan (:func:`draw`), except the sensor's noise in the engine's trial
+(``in_scan=True``): each chunk of the scan draws its own samples' rows
+(:func:`sample_block`), the same numbers without a trial-long array.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from ...model import _linalg as la
 from . import q_filter
 
 __all__ = ["STREAMS", "Draws", "SampleDraw", "keys", "stream_keys", "sample_normals", "draw", "sample_rows",
-           "with_amplitude"]
+           "sample_block", "with_amplitude"]
 
 STREAMS = dict(noise=0, torque=1, initial=2, amplitude=3)  # fold_in(trial key, stream)
 
@@ -45,6 +47,7 @@ class Draws(NamedTuple):
     torque: tuple | None  # n arrays (samples, B): the noise torque w(t_j)
     initial: tuple | None  # n x (B,): delta_k
     amplitude: jax.Array | None  # (B,): 1 + sigma_a xi_k
+    noise_keys: jax.Array | None = None  # (B, 2): the sensor noise's stream keys, drawn in the scan
 
 
 class SampleDraw(NamedTuple):
@@ -78,11 +81,13 @@ def _lowbias32(x):
     return x ^ (x >> 16)
 
 
-def sample_normals(skeys, rows: int, n: int, dtype) -> jax.Array:
+def sample_normals(skeys, rows: int, n: int, dtype, start=0) -> jax.Array:
     """(rows, n, B) standard normals of the stream keys ``skeys`` (B, 2): entry (j, i, b)
-    depends on skeys[b], j and i only (see the module doc)."""
+    is sample start + j of the stream, which depends on skeys[b], start + j and i only
+    (see the module doc); ``start`` (even, may be traced) the first sample."""
     pairs = (rows + 1) // 2
-    c = (jnp.arange(pairs, dtype=jnp.uint32)[:, None] * jnp.uint32(n)
+    first = jnp.asarray(start, jnp.uint32) // jnp.uint32(2)  # the first pair
+    c = ((first + jnp.arange(pairs, dtype=jnp.uint32))[:, None] * jnp.uint32(n)
          + jnp.arange(n, dtype=jnp.uint32)[None, :])[:, :, None]  # (pairs, n, 1) the pair's counter
     k0, k1 = skeys[:, 0], skeys[:, 1]
     h = lambda x: _lowbias32(_lowbias32(x ^ k0) + k1)  # noqa: E731  (pairs, n, B)
@@ -100,12 +105,16 @@ def _per_sample(st, z, sigma) -> tuple:
     return tuple(sigma[i] * z[: st.samples, i] for i in range(st.n))
 
 
-def draw(st, p, trial) -> Draws:
-    """The draws of trial ``trial`` ((B,) int, each run's trial index) of every run."""
+def draw(st, p, trial, in_scan: bool = False) -> Draws:
+    """The draws of trial ``trial`` ((B,) int, each run's trial index) of every run; with
+    ``in_scan`` (and chunks of an even number of samples) the sensor's noise is left to
+    the scan's chunks (``noise_keys``, :func:`sample_block`)."""
     trial_keys = jax.vmap(jax.random.fold_in)(p.key.T, trial.astype(jnp.uint32))  # (B, 2)
     dt = st.dtype
-    noise = torque = initial = amplitude = None
-    if st.sensor.noisy:
+    noise = torque = initial = amplitude = noise_keys = None
+    if st.sensor.noisy and in_scan and st.chunk % 2 == 0:
+        noise_keys = stream_keys(trial_keys, STREAMS["noise"])
+    elif st.sensor.noisy:
         z = sample_normals(stream_keys(trial_keys, STREAMS["noise"]), st.samples, st.n, dt)
         noise = _per_sample(st, z, p.sensor.sigma)
     v, pv = st.variation, p.variation
@@ -122,14 +131,28 @@ def draw(st, p, trial) -> Draws:
         initial = tuple(pv.initial[i] * z[:, i] for i in range(st.n))
     if v.amplitude:
         amplitude = 1.0 + pv.amplitude * _normal(trial_keys, STREAMS["amplitude"], (), dt)
-    return Draws(noise, torque, initial, amplitude)
+    return Draws(noise, torque, initial, amplitude, noise_keys)
 
 
 def sample_rows(draws: Draws | None) -> SampleDraw | None:
-    """The per-sample part of ``draws`` (what the trial's scan slices), or None."""
+    """The per-sample part of ``draws`` drawn before the scan (what it slices), or None."""
     if draws is None or (draws.noise is None and draws.torque is None):
         return None
     return SampleDraw(draws.noise, draws.torque)
+
+
+def sample_block(st, p, draws: Draws | None, start, C: int) -> SampleDraw | None:
+    """Samples start .. start + C - 1 of the per-sample draws (n arrays (C, B) each), or
+    None without any: the sensor's noise drawn here from ``noise_keys`` or sliced, the
+    noise torque sliced."""
+    if draws is None or (draws.noise is None and draws.torque is None and draws.noise_keys is None):
+        return None
+    cut = lambda xs: None if xs is None else tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in xs)  # noqa: E731
+    noise = cut(draws.noise)
+    if draws.noise_keys is not None:
+        z = sample_normals(draws.noise_keys, C, st.n, st.dtype, start=start)
+        noise = tuple(p.sensor.sigma[i] * z[:, i] for i in range(st.n))
+    return SampleDraw(noise, cut(draws.torque))
 
 
 def with_amplitude(p, draws: Draws | None):
