@@ -111,3 +111,27 @@ def test_llvm_mca_puts_the_stage_kernels_near_130_cycles_an_iteration_bound_by_t
                     assert {res for res, _ in r["bound"][:2]} == {"Zn3FPP0", "Zn3FPP1"}, (name, r)
                 found += 1
     assert found == 4
+
+
+DRAWS = """
+import jax, jax.numpy as jnp
+jax.config.update("jax_enable_x64", True)
+from jilc.engine.components import randomness
+jax.jit(randomness.sample_normals, static_argnums=(1, 2, 3)).lower(
+    jnp.zeros((1024, 2), jnp.uint32), 256, 3, jnp.float64).compile()
+"""
+
+
+def test_the_encoders_draws_are_vector_code_that_calls_no_function(tmp_path):
+    """components/randomness.py (docs/robust.md#throughput): a chunk's normals are one
+    kernel whose loops hold their logarithm, square root, cosine and sine inline on ymm
+    registers; XLA's float64 log would be a libm call per element (4 an iteration)."""
+    dump = tmp_path / "draws"
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(XLA_FLAGS=f"--xla_dump_to={dump}", JAX_ENABLE_COMPILATION_CACHE="false")
+    subprocess.run([sys.executable, "-c", DRAWS], env=env, cwd=Path(__file__).resolve().parent.parent, check=True,
+                   capture_output=True, timeout=600)
+    found = [loop for f in dump.glob("*.obj-file.*_module.o") for loop in _loops(f) if len(loop) > 30]
+    assert found
+    assert all(not m.startswith("call") for loop in found for m, _ in loop)
+    assert max(mix(loop)["fma-ymm"] + mix(loop)["arith-ymm"] for loop in found) >= 40

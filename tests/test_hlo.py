@@ -182,9 +182,10 @@ def test_the_compiled_iteration_calls_no_sine_or_cosine(B):
     assert 0 < ops.count("exponential")
 
 
-def test_the_encoders_draws_call_no_sine_or_cosine():
+def test_the_encoders_draws_call_no_sine_cosine_or_log():
     """The Box-Muller pair's cosine and sine are _linalg.sincos's polynomials from one
-    range reduction (components/randomness.py; docs/robust.md#throughput), not XLA's."""
+    range reduction and its logarithm _linalg.log's (components/randomness.py;
+    docs/robust.md#throughput), not XLA's: the program's only square root is r's."""
     import jax
 
     from jilc.engine.components import randomness
@@ -193,5 +194,5 @@ def test_the_encoders_draws_call_no_sine_or_cosine():
         keys = jnp.zeros((4, 2), jnp.uint32)
         text = jax.jit(randomness.sample_normals, static_argnums=(1, 2, 3)).lower(
             keys, 16, 3, jnp.float64).compile().as_text()
-    ops = re.findall(r"= \S+ (sine|cosine|log)\(", text)
-    assert "sine" not in ops and "cosine" not in ops and "log" in ops
+    ops = re.findall(r"= \S+ (sine|cosine|log|sqrt)\(", text)
+    assert "sine" not in ops and "cosine" not in ops and "log" not in ops and "sqrt" in ops

@@ -39,6 +39,22 @@ def test_sincos_float32():
     assert np.max(np.abs(np.asarray(s, np.float64) - np.sin(ref))) <= 5 * ulp
 
 
+def test_log_is_numpys_to_an_ulp_for_positive_normal_floats():
+    """la.log (the Box-Muller draws' logarithm): within 1 ulp of np.log over 600 decades,
+    on the uniforms (h + 1) 2^-32 of the draws, and at powers of 2 and the sqrt(2) split."""
+    rng = np.random.default_rng(3)
+    x = np.concatenate([10.0 ** rng.uniform(-300, 300, 200_000),
+                        (np.arange(1, 2 ** 32, 2 ** 32 // 300_007, dtype=np.float64)) * 2.0 ** -32,
+                        [2.0 ** -32, 0.25, 0.5, 1.0, 2.0, 1.0 - 2.0 ** -32, np.sqrt(0.5), np.nextafter(np.sqrt(2.0), 2.0)]])
+    ours = np.asarray(jax.jit(la.log)(jnp.asarray(x)))
+    ref = np.log(x)
+    assert ours.dtype == np.float64
+    assert np.all(np.abs(ours - ref) <= np.spacing(np.abs(ref))), np.max(np.abs(ours - ref) / np.spacing(np.abs(ref)))
+    assert ours[-5] == 0.0 and np.mean(ours == ref) > 0.9  # log 1 exactly; most values are np.log's own
+    y = jnp.asarray(x[:1000].clip(1e-30, 1e30), jnp.float32)
+    np.testing.assert_array_equal(np.asarray(la.log(y)), np.asarray(jnp.log(y)))  # float32: XLA's log
+
+
 def test_sincos_of_time_is_sincos_for_a_scalar_and_xlas_for_an_array_with_exact_derivatives():
     t = np.random.default_rng(2).uniform(-20.0, 20.0, 10_000)
     one = jax.jit(jax.vmap(lambda x: la.sincos_of_time(x.reshape(()))))  # a scalar per call inside

@@ -172,7 +172,11 @@ def stage(st, p, m: Models, u_j, sig, q, qd, keep_Ahat=False, eta=None, extra=No
         v_ahead = None if ahead is None else [
             qd[i] + x for i, x in enumerate(accelerate([(ahead * x) / det for x in num], eta, ahead))]
         qdd, v_ahead, Ahat_low, eta, extra, saturated = la.tie((qdd, v_ahead, Ahat_low, eta, extra, saturated))
-        held, applied = la.tie((held, applied))
+        if hold is None or not st.actuator.limits:
+            held, applied = la.tie((held, applied))
+        else:  # a digital controller's torque held over the sample, read by the later stages
+            # (their fusions would compute (3.1) again for the saturation of u_j + fb)
+            held, applied, fb = la.tie((held, applied, fb))
     else:  # Cholesky: n square roots and divisions, each materialised by a tie
         A_low, rhs, Ahat_low, eta, extra, saturated, held, applied = la.tie(
             (la.lower(A), rhs, Ahat_low, eta, extra, saturated, held, applied))

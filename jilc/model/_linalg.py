@@ -365,6 +365,35 @@ def sincos(x):
     return cos, sin
 
 
+# fdlibm's e_log.c: the minimax polynomial of log(1 + f) on [sqrt(2)/2 - 1, sqrt(2) - 1]
+# in s = f / (2 + f), and ln 2 split so that k ln2_hi is exact.
+_LG = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e-01, 2.222219843214978396e-01,
+       1.818357216161805012e-01, 1.531383769920937332e-01, 1.479819860511658591e-01)
+_LN2 = (6.93147180369123816490e-01, 1.90821492927058770002e-10)
+
+
+def log(x):
+    """ln x elementwise for float64 x positive, finite and normal, in plain arithmetic
+    that XLA vectorises (its CPU backend calls libm's ``log`` one element at a time).
+    x = 2^k m with m in [sqrt(2)/2, sqrt(2)) from the bits, then fdlibm's polynomial:
+    within 1 ulp of NumPy (tested). Other dtypes take ``jnp.log`` (XLA's float32 log
+    is its own vectorised polynomial)."""
+    x = jnp.asarray(x)
+    if x.dtype != jnp.float64:
+        return jnp.log(x)
+    bits = jax.lax.bitcast_convert_type(x, jnp.int64)
+    m = jax.lax.bitcast_convert_type((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000, jnp.float64)  # [1, 2)
+    big = (m > 1.4142135623730951).astype(jnp.float64)  # then m / 2 (exact) and k + 1
+    k = ((bits >> 52) - 1023).astype(jnp.float64) + big
+    f = m * (1.0 - 0.5 * big) - 1.0
+    s = f / (2.0 + f)
+    z = s * s
+    w = z * z
+    R = z * (_LG[0] + w * (_LG[2] + w * (_LG[4] + w * _LG[6]))) + w * (_LG[1] + w * (_LG[3] + w * _LG[5]))
+    half = 0.5 * f * f
+    return k * _LN2[0] - ((half - (s * (half + R) + k * _LN2[1])) - f)
+
+
 @jax.custom_jvp
 def sincos_of_time(t):
     """(cos t, sin t) for the signals of time (references, disturbances), with the exact

@@ -11,11 +11,12 @@ stream is a function of the stream's key and (j, i) alone. With c = (j // 2) n +
 the hashes of 2c and 2c + 1 keyed by the stream's two words (two rounds of Wellons'
 ``lowbias32`` integer hash) give two 32-bit uniforms u1 in (0, 1], u2 in [0, 1), and
 the Box-Muller pair sqrt(-2 ln u1) (cos 2 pi u2, sin 2 pi u2) is samples 2m and
-2m + 1 (m = j // 2), the cosine and sine from one range reduction
-(:func:`jilc.model._linalg.sincos`). It is written in the batch's layout (samples,
+2m + 1 (m = j // 2), the logarithm and the cosine and sine (from one range
+reduction) in arithmetic that XLA vectorises (:func:`jilc.model._linalg.log`,
+:func:`jilc.model._linalg.sincos`). It is written in the batch's layout (samples,
 n, B), so no transpose follows it, and costs a hash and half a logarithm, square
-root, cosine and sine per normal (threefry's normal: twenty rounds per 64 bits and an erfinv;
-docs/robust.md#throughput). A run's draws therefore depend on its seed, its trial
+root, cosine and sine per normal (threefry's normal: twenty rounds per 64 bits and
+an erfinv; docs/robust.md#throughput). A run's draws therefore depend on its seed, its trial
 index and the sample and joint only: they are the same alone, in a batch, in a
 sub-batch or resumed from a checkpoint. The draws of a trial are made before its
 scan (:func:`draw`), except the sensor's noise in the engine's trial
@@ -94,7 +95,7 @@ def sample_normals(skeys, rows: int, n: int, dtype, start=0) -> jax.Array:
     scale = 2.0 ** -32
     u1 = (h(c * jnp.uint32(2)).astype(dtype) + 1.0) * scale  # (0, 1]
     u2 = h(c * jnp.uint32(2) + jnp.uint32(1)).astype(dtype) * scale  # [0, 1)
-    r = jnp.sqrt(-2.0 * jnp.log(u1))
+    r = jnp.sqrt(-2.0 * la.log(u1))  # la.log vectorises (XLA's float64 log is a libm call per element)
     cos, sin = la.sincos((2.0 * jnp.pi) * u2)  # one range reduction for both (XLA's are per element)
     z = jnp.stack([r * cos, r * sin], axis=1)  # (pairs, 2, n, B): samples 2m, 2m + 1
     return z.reshape(2 * pairs, n, -1)[:rows]
