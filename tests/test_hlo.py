@@ -52,9 +52,25 @@ def _inner_body(text: str) -> tuple:
     """(computations, name of the innermost loop body: one sample) of a compiled program."""
     comps = _computations(text)
     bodies = re.findall(r"while\(.*?body=%([\w.\-]+)", text)
-    inner = [b for b in bodies if not _reaches_while(comps, b)]
+    # a loop of no loop run inside another: the scan over a chunk's samples (the trial's
+    # loop over the chunks not run, when recording, is no one's inner loop)
+    inner = [b for b in bodies if not _reaches_while(comps, b)
+             and any(_runs_body(comps, outer, b) for outer in bodies if outer != b)]
     assert len(inner) == 1, inner
     return comps, inner[0]
+
+
+def _runs_body(comps: dict, name: str, body: str, seen=None) -> bool:
+    """The computation runs the loop of ``body``, itself or through the computations it calls."""
+    seen = set() if seen is None else seen
+    seen.add(name)
+    for line in comps[name]:
+        if f"body=%{body}," in line or line.rstrip().endswith(f"body=%{body}"):
+            return True
+        for callee in re.findall(r"(?:to_apply|calls|body|condition)=%([\w.\-]+)", line):
+            if callee not in seen and callee in comps and _runs_body(comps, callee, body, seen):
+                return True
+    return False
 
 
 def _inner_kernels(text: str) -> int:

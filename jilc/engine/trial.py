@@ -231,9 +231,15 @@ def make_trial(st):
         k_end, (packed, u_next, q_traj) = scan_chunks(chunk, lambda s: table.unpack(s[0]).alive,
                                                       st.samples // C, state)
         c = table.unpack(packed)
-        if record:  # after the last chunk run, the recorded position stays frozen
-            after = (jnp.arange(st.samples)[:, None] >= k_end * C) & active
-            q_traj = tuple(jnp.where(after, c.q_rec[i], q_traj[i]) for i in range(n))
+        if record:  # after the last chunk run, the recorded position stays frozen: the
+            # chunks not run are written in place (none when the trial ran to its end)
+            def freeze(k, traj):
+                start = k * C
+                return tuple(jax.lax.dynamic_update_slice_in_dim(
+                    x, jnp.where(active, c.q_rec[i], jax.lax.dynamic_slice_in_dim(x, start, C)), start, 0)
+                    for i, x in enumerate(traj))
+
+            q_traj = jax.lax.fori_loop(k_end, st.samples // C, freeze, q_traj)
         return (u_next if learn else u), trial_stats(c), q_traj
 
     return trial
