@@ -97,7 +97,8 @@ def sample_normals(skeys, rows: int, n: int, dtype, start=0) -> jax.Array:
     u2 = h(c * jnp.uint32(2) + jnp.uint32(1)).astype(dtype) * scale  # [0, 1)
     r = jnp.sqrt(-2.0 * la.log(u1))  # la.log vectorises (XLA's float64 log is a libm call per element)
     cos, sin = la.sincos((2.0 * jnp.pi) * u2)  # one range reduction for both (XLA's are per element)
-    z = jnp.stack([r * cos, r * sin], axis=1)  # (pairs, 2, n, B): samples 2m, 2m + 1
+    # one fusion of the pair (stacked directly, each sample would compute its pair again)
+    z = jnp.stack(la.tie((r * cos, r * sin)), axis=1)  # (pairs, 2, n, B): samples 2m, 2m + 1
     return z.reshape(2 * pairs, n, -1)[:rows]
 
 
