@@ -42,7 +42,7 @@ def _Ahat(st, m: Models, y) -> list:
     return dyn.mass_matrix_entries(m.estimate, dyn.chain_kinematics(m.estimate, y, trig))
 
 
-def _law_steps(st, p, m: Models, j, Y, Yd, Ydd) -> jax.Array:
+def _law_steps(st, p, m: Models, j, Y, Yd, Ydd) -> tuple:
     """step (n arrays (L, B), one fusion) of every run's law at the samples ``j`` (L,)
     from their measured positions and rates ``Y``, ``Yd``, ``Ydd`` (L, n, B)."""
     n = st.n
