@@ -439,6 +439,38 @@ def test_the_real_arm_bench_times_every_option_off_and_on_in_one_run():
     assert options("zoh", 0.1)["control_period"] == pytest.approx(2 * 2 * np.pi / 63)  # 2 steps of T / N
 
 
+@pytest.mark.slow
+def test_the_real_arm_bench_over_processes_reports_each_variants_median():
+    """--processes K: each variant's median trial-steps/s over the processes and its
+    ratio to off's median (by hand on three made-up runs); a real run of 2 processes
+    keeps each process's rows beside the medians."""
+    import json
+    import subprocess
+    import sys
+
+    from jilc.bench.realarm import median_rows
+
+    def run(off, all_):
+        return [dict(variant="off", trial_steps_per_s=off, s_per_iteration=1 / off, batch=2),
+                dict(variant="all", trial_steps_per_s=all_, s_per_iteration=1 / all_, batch=2)]
+
+    rows = median_rows([run(10.0, 4.0), run(5.0, 6.0), run(12.0, 5.0)])
+    assert [r["trial_steps_per_s"] for r in rows] == [10.0, 5.0]
+    assert [r["ratio_off"] for r in rows] == [1.0, 0.5] and rows[1]["s_per_iteration"] == 1 / 5.0
+    done = subprocess.run([sys.executable, "-m", "jilc.bench", "--real-arm", "--batch", "2", "--dt", "0.01",
+                           "--repeat", "1", "--variants", "all", "--processes", "2", "--json"],
+                          capture_output=True, text=True, check=True, timeout=600)
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert len(out["processes"]) == 2 and [r["variant"] for r in out["real_arm"]] == ["off", "all"]
+    for r in out["real_arm"]:
+        per = sorted(p["real_arm"][[q["variant"] for q in p["real_arm"]].index(r["variant"])]["trial_steps_per_s"]
+                     for p in out["processes"])
+        assert r["trial_steps_per_s"] == pytest.approx(sum(per) / 2)  # the median of two
+    bad = subprocess.run([sys.executable, "-m", "jilc.bench", "--real-arm", "--processes", "0"],
+                         capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and bad.stderr.strip().splitlines()[-1] == "--processes: must be >= 1, got 0"
+
+
 def test_the_digital_feedback_reads_the_encoders_filtered_difference():
     """An encoder (sigma = 0: exact positions) with a digital controller: the feedback's
     velocity is the causal v_c = a v_{c-1} + (1 - a)(y_c - y_{c-1}) / T_c, a =
@@ -517,7 +549,7 @@ def test_the_rate_limit_matches_the_numpy_reference(timing):
 
 def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_shows_it():
     """docs/results/bench_realarm.json (docs/robust.md#throughput): ``after`` and
-    ``before`` have every variant of one run at batch 1024; the page's ratios and its
+    ``before`` have every variant at batch 1024, the medians of 3 processes; the page's ratios and its
     verdict on the 70 % guard are the file's, and so are the huge-page rows'
     (docs/performance.md): the same variants without and with the tunable."""
     import json
@@ -527,6 +559,9 @@ def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_sho
 
     record = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_realarm.json").read_text())
     after, before = record["after"]["real_arm"], record["before"]["real_arm"]
+    for side in (record["before"], record["after"]):  # each variant's median over 3 processes
+        assert len(side["processes"]) == 3
+        assert side["real_arm"] == realarm.median_rows([p["real_arm"] for p in side["processes"]])
     assert [r["variant"] for r in after] == list(realarm.VARIANTS)
     assert [r["variant"] for r in before] == list(realarm.VARIANTS)
     huge = record["hugepages"]

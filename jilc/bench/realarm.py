@@ -10,6 +10,12 @@ up, and timed as the best of ``repeat`` calls of one batched ILC iteration from
 u_0 = 0 (trial and learning update, one trial per call on one device, as run_ilc
 runs a batch with draws); the calls of the variants alternate in rounds in one
 process, so their ratios to ``off`` (``ratio_off``) are of the same load. A trial-step is one sample of one run.
+
+The speed of a large one-device batch depends on where its buffers fall in the
+process's heap (docs/performance.md), and a process keeps its layout: one process's
+ratios can be far from another's. ``--processes K`` runs the bench in K fresh
+processes one after the other and reports each variant's median throughput over
+them (:func:`median_rows`), each process's rows beside it.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ import time
 
 import numpy as np
 
-__all__ = ["VARIANTS", "options", "bench_real_arm", "summary"]
+__all__ = ["VARIANTS", "options", "bench_real_arm", "summary", "median_rows"]
 
 # the options of each variant; ``all`` is what the guard compares with ``off``
 SIGMA = 1e-4  # [rad] the encoder's noise
@@ -142,9 +148,43 @@ def summary(rows: list) -> dict:
                 ratio=by["all"]["ratio_off"] if "all" in by else None)
 
 
+def median_rows(runs: list) -> list:
+    """The rows of several processes' runs (each a list of rows of the same variants):
+    per variant the median trial-steps/s and s/iteration over the processes, its
+    ratio to off's median; the other fields from the first process."""
+    import statistics
+
+    out = []
+    for rows in zip(*runs):
+        assert len({r["variant"] for r in rows}) == 1, [r["variant"] for r in rows]
+        out.append({**rows[0], "trial_steps_per_s": statistics.median(r["trial_steps_per_s"] for r in rows),
+                    "s_per_iteration": statistics.median(r["s_per_iteration"] for r in rows)})
+    for r in out:
+        r["ratio_off"] = r["trial_steps_per_s"] / out[0]["trial_steps_per_s"]
+    return out
+
+
+def _in_processes(argv: list, k: int) -> dict:
+    """The bench of ``argv`` (without --processes) in ``k`` fresh processes, one after the other."""
+    import json
+    import subprocess
+    import sys
+
+    runs = []
+    for _ in range(k):
+        done = subprocess.run([sys.executable, "-m", "jilc.bench", *argv, "--json"], capture_output=True, text=True)
+        if done.returncode:
+            last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+            raise RuntimeError(f"bench --real-arm: a process failed: {last}")
+        runs.append(json.loads(done.stdout.strip().splitlines()[-1])["real_arm"])
+    rows = median_rows(runs)
+    return {"real_arm": rows, "summary": summary(rows), "processes": [
+        {"real_arm": r, "summary": summary(r)} for r in runs]}
+
+
 def main(argv=None) -> int:
     """``python -m jilc.bench --real-arm [--batch B] [--dt DT] [--repeat R] [--variants ...]
-    [--out FILE] [--json]``: the rows and the guard's summary as one JSON object."""
+    [--processes K] [--out FILE] [--json]``: the rows and the guard's summary as one JSON object."""
     import argparse
     import json
     import sys
@@ -156,17 +196,29 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS),
                         help="the variants timed after `off` (default: every option alone, then all)")
+    parser.add_argument("--processes", type=int, default=1,
+                        help="run the bench in this many fresh processes and report the medians (default 1: here)")
     parser.add_argument("--out", default=None, help="also write the JSON object to this file (atomically)")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
-    import jax
+    if args.processes < 1:
+        raise SystemExit(f"--processes: must be >= 1, got {args.processes}")
+    if args.processes > 1:
+        out = _in_processes(["--real-arm", "--batch", str(args.batch), "--dt", repr(args.dt), "--repeat",
+                             str(args.repeat), "--variants", *args.variants], args.processes)
+        rows = out["real_arm"]
+        for k, run in enumerate(out["processes"]):
+            print(f"process {k}: all options {run['summary']['ratio']:.2f}x off" if run["summary"]["ratio"]
+                  is not None else f"process {k}", file=sys.stderr)
+    else:
+        import jax
 
-    jax.config.update("jax_enable_x64", True)
-    rows = bench_real_arm(args.batch, args.dt, args.repeat, args.variants)
+        jax.config.update("jax_enable_x64", True)
+        rows = bench_real_arm(args.batch, args.dt, args.repeat, args.variants)
+        out = {"real_arm": rows, "summary": summary(rows)}
     for r in rows:
         print(f"real arm B={r['batch']} dt={r['dt']:g} {r['variant']:>12s}: {r['trial_steps_per_s']:.3e} "
               f"trial-steps/s, {r['ratio_off']:.2f}x off, compile {r['compile_s']:.1f} s", file=sys.stderr)
-    out = {"real_arm": rows, "summary": summary(rows)}
     text = json.dumps(out)
     if args.out:
         from jilc.results.atomic import atomic_write_text
