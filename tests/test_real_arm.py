@@ -559,6 +559,7 @@ def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_sho
 
     record = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_realarm.json").read_text())
     after, before = record["after"]["real_arm"], record["before"]["real_arm"]
+    assert record["meta"]["environment"] == "MALLOC_MMAP_THRESHOLD_=131072"  # the page names it
     for side in (record["before"], record["after"]):  # each variant's median over 3 processes
         assert len(side["processes"]) == 3
         assert side["real_arm"] == realarm.median_rows([p["real_arm"] for p in side["processes"]])

@@ -1,7 +1,8 @@
 """``python -m jilc.bench --real-arm``: the real arm's options on against off, same run.
 
 The batch is the bench's (:func:`jilc.bench.throughput.uncut_batch`: the paper's gain
-sets, BEA and CO, eps so wide that no trial is cut) with the options of one
+sets, BEA and CO, eps so wide that no trial is cut; on one device, its share padded
+against 4K aliasing as ``run_ilc`` pads it, :class:`jilc.engine.parallel.DeviceLayout`) with the options of one
 *variant* (:data:`VARIANTS`) added to :func:`jilc.engine.batch.prepare`: ``off`` (the
 paper's ideal arm), each option alone, and ``all`` (an encoder with noise and
 quantisation, a torque limit, a digital controller with its zero-order hold and an
@@ -69,12 +70,16 @@ class _Variant:
 
         from .throughput import bench_runs
 
+        from jilc.engine.parallel import DeviceLayout
+
         gains, algos = bench_runs(B)
         batch = prepare(jilc.paper_robot(), jilc.paper_estimate(), gains, algos, dt=dt, eps=1e3, co_margin=1e3,
                         **options(variant, dt))
-        self.variant, self.B, self.dt, self.st, self.p = variant, B, dt, batch.st, batch.p
-        self.active = jnp.ones((B,), bool)
-        self.trial = jnp.zeros((B,), jnp.int32) if self.st.draws else None
+        # one device's share as run_ilc lays it out: padded against 4K aliasing
+        self.place = DeviceLayout(B, 1, itemsize=np.dtype(batch.st.dtype).itemsize)
+        self.variant, self.B, self.dt, self.st, self.p = variant, B, dt, batch.st, self.place.put_tree(batch.p)
+        self.active = self.place.put(np.ones((B,), bool), fill=False)
+        self.trial = self.place.put(np.zeros((B,), np.int32)) if self.st.draws else None
         t0 = time.perf_counter()
         self.compiled = batched_iteration.lower(self.st, self.p, self.fresh_u(), self.active, False,
                                                 trial=self.trial).compile()
@@ -83,9 +88,7 @@ class _Variant:
         jax.block_until_ready(self.call())  # the warm-up
 
     def fresh_u(self):
-        import jax.numpy as jnp
-
-        return tuple(jnp.zeros((self.st.samples, self.B), self.st.dtype) for _ in range(self.st.n))
+        return tuple(self.place.zeros((self.st.samples, self.B), self.st.dtype) for _ in range(self.st.n))
 
     def call(self):
         """One iteration from u_0 = 0 (trial index = the number of calls so far)."""
@@ -107,13 +110,13 @@ class _Variant:
         return self.best
 
     def row(self) -> dict:
-        st, stats = self.st, self.stats
-        cut = int(np.sum(np.asarray(stats.j_star) != st.N + 1))
+        st, stats, take = self.st, self.stats, self.place.take
+        cut = int(np.sum(take(stats.j_star) != st.N + 1))
         if cut:
             raise RuntimeError(f"bench: {cut} of {self.B} trials of variant {self.variant!r} were cut; "
                                "the count would be wrong")
-        saturated = float(np.mean(np.asarray(stats.saturated))) / (st.N + 1) if st.actuator.limits else 0.0
-        return dict(variant=self.variant, batch=self.B, dt=self.dt, N=st.N,
+        saturated = float(np.mean(take(stats.saturated))) / (st.N + 1) if st.actuator.limits else 0.0
+        return dict(variant=self.variant, batch=self.B, padded=self.place.padded, dt=self.dt, N=st.N,
                     trial_steps_per_s=self.B * (st.N + 1) / self.best, s_per_iteration=self.best,
                     compile_s=self.compile_s, saturated_fraction=saturated,
                     options=dict(options(self.variant, self.dt)))
