@@ -440,23 +440,23 @@ def test_the_real_arm_bench_times_every_option_off_and_on_in_one_run():
 
 
 @pytest.mark.slow
-def test_the_real_arm_bench_over_processes_reports_each_variants_median():
-    """--processes K: each variant's median trial-steps/s over the processes and its
-    ratio to off's median (by hand on three made-up runs); a real run of 2 processes
-    keeps each process's rows beside the medians."""
+def test_the_real_arm_bench_over_processes_reports_each_variants_best():
+    """--processes K: each variant's best trial-steps/s over the processes and its
+    ratio to off's best (by hand on three made-up runs); a real run of 2 processes
+    keeps each process's rows beside the bests."""
     import json
     import subprocess
     import sys
 
-    from jilc.bench.realarm import median_rows
+    from jilc.bench.realarm import best_rows
 
     def run(off, all_):
         return [dict(variant="off", trial_steps_per_s=off, s_per_iteration=1 / off, batch=2),
                 dict(variant="all", trial_steps_per_s=all_, s_per_iteration=1 / all_, batch=2)]
 
-    rows = median_rows([run(10.0, 4.0), run(5.0, 6.0), run(12.0, 5.0)])
-    assert [r["trial_steps_per_s"] for r in rows] == [10.0, 5.0]
-    assert [r["ratio_off"] for r in rows] == [1.0, 0.5] and rows[1]["s_per_iteration"] == 1 / 5.0
+    rows = best_rows([run(10.0, 4.0), run(5.0, 6.0), run(12.0, 3.0)])
+    assert [r["trial_steps_per_s"] for r in rows] == [12.0, 6.0]
+    assert [r["ratio_off"] for r in rows] == [1.0, 0.5] and rows[1]["s_per_iteration"] == 1 / 6.0
     done = subprocess.run([sys.executable, "-m", "jilc.bench", "--real-arm", "--batch", "2", "--dt", "0.01",
                            "--repeat", "1", "--variants", "all", "--processes", "2", "--json"],
                           capture_output=True, text=True, check=True, timeout=600)
@@ -465,7 +465,7 @@ def test_the_real_arm_bench_over_processes_reports_each_variants_median():
     for r in out["real_arm"]:
         per = sorted(p["real_arm"][[q["variant"] for q in p["real_arm"]].index(r["variant"])]["trial_steps_per_s"]
                      for p in out["processes"])
-        assert r["trial_steps_per_s"] == pytest.approx(sum(per) / 2)  # the median of two
+        assert r["trial_steps_per_s"] == per[-1]  # the best of two
     bad = subprocess.run([sys.executable, "-m", "jilc.bench", "--real-arm", "--processes", "0"],
                          capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and bad.stderr.strip().splitlines()[-1] == "--processes: must be >= 1, got 0"
@@ -549,7 +549,7 @@ def test_the_rate_limit_matches_the_numpy_reference(timing):
 
 def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_shows_it():
     """docs/results/bench_realarm.json (docs/robust.md#throughput): ``after`` and
-    ``before`` have every variant at batch 1024, the medians of 3 processes; the page's ratios and its
+    ``before`` have every variant at batch 1024, the bests of 3 processes; the page's ratios and its
     verdict on the 70 % guard are the file's, and so are the huge-page rows'
     (docs/performance.md): the same variants without and with the tunable."""
     import json
@@ -560,9 +560,9 @@ def test_the_committed_real_arm_bench_is_a_run_of_every_variant_and_the_page_sho
     record = json.loads((Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_realarm.json").read_text())
     after, before = record["after"]["real_arm"], record["before"]["real_arm"]
     assert record["meta"]["environment"] == "MALLOC_MMAP_THRESHOLD_=131072"  # the page names it
-    for side in (record["before"], record["after"]):  # each variant's median over 3 processes
+    for side in (record["before"], record["after"]):  # each variant's best over 3 processes
         assert len(side["processes"]) == 3
-        assert side["real_arm"] == realarm.median_rows([p["real_arm"] for p in side["processes"]])
+        assert side["real_arm"] == realarm.best_rows([p["real_arm"] for p in side["processes"]])
     assert [r["variant"] for r in after] == list(realarm.VARIANTS)
     assert [r["variant"] for r in before] == list(realarm.VARIANTS)
     huge = record["hugepages"]

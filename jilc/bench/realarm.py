@@ -14,9 +14,10 @@ process, so their ratios to ``off`` (``ratio_off``) are of the same load. A tria
 
 The speed of a large one-device batch depends on where its buffers fall in the
 process's heap (docs/performance.md), and a process keeps its layout: one process's
-ratios can be far from another's. ``--processes K`` runs the bench in K fresh
-processes one after the other and reports each variant's median throughput over
-them (:func:`median_rows`), each process's rows beside it.
+ratios can be far from another's, each compiled program landing in a fast or a slow
+layout. ``--processes K`` runs the bench in K fresh processes one after the other and
+reports each variant's best throughput over them (:func:`best_rows`: the best call
+of all the processes, as within one process), each process's rows beside it.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import time
 
 import numpy as np
 
-__all__ = ["VARIANTS", "options", "bench_real_arm", "summary", "median_rows"]
+__all__ = ["VARIANTS", "options", "bench_real_arm", "summary", "best_rows"]
 
 # the options of each variant; ``all`` is what the guard compares with ``off``
 SIGMA = 1e-4  # [rad] the encoder's noise
@@ -151,17 +152,15 @@ def summary(rows: list) -> dict:
                 ratio=by["all"]["ratio_off"] if "all" in by else None)
 
 
-def median_rows(runs: list) -> list:
+def best_rows(runs: list) -> list:
     """The rows of several processes' runs (each a list of rows of the same variants):
-    per variant the median trial-steps/s and s/iteration over the processes, its
-    ratio to off's median; the other fields from the first process."""
-    import statistics
-
+    per variant the best trial-steps/s (and s/iteration) over the processes, its ratio
+    to off's best; the other fields from the first process."""
     out = []
     for rows in zip(*runs):
         assert len({r["variant"] for r in rows}) == 1, [r["variant"] for r in rows]
-        out.append({**rows[0], "trial_steps_per_s": statistics.median(r["trial_steps_per_s"] for r in rows),
-                    "s_per_iteration": statistics.median(r["s_per_iteration"] for r in rows)})
+        out.append({**rows[0], "trial_steps_per_s": max(r["trial_steps_per_s"] for r in rows),
+                    "s_per_iteration": min(r["s_per_iteration"] for r in rows)})
     for r in out:
         r["ratio_off"] = r["trial_steps_per_s"] / out[0]["trial_steps_per_s"]
     return out
@@ -180,7 +179,7 @@ def _in_processes(argv: list, k: int) -> dict:
             last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
             raise RuntimeError(f"bench --real-arm: a process failed: {last}")
         runs.append(json.loads(done.stdout.strip().splitlines()[-1])["real_arm"])
-    rows = median_rows(runs)
+    rows = best_rows(runs)
     return {"real_arm": rows, "summary": summary(rows), "processes": [
         {"real_arm": r, "summary": summary(r)} for r in runs]}
 
@@ -200,7 +199,7 @@ def main(argv=None) -> int:
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS),
                         help="the variants timed after `off` (default: every option alone, then all)")
     parser.add_argument("--processes", type=int, default=1,
-                        help="run the bench in this many fresh processes and report the medians (default 1: here)")
+                        help="run the bench in this many fresh processes and report each variant's best (default 1: here)")
     parser.add_argument("--out", default=None, help="also write the JSON object to this file (atomically)")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = parser.parse_args(argv)
