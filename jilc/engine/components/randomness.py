@@ -103,7 +103,7 @@ def sample_normals(skeys, rows: int, n: int, dtype, start=0) -> jax.Array:
 
 
 def _per_sample(st, z, sigma) -> tuple:
-    """n arrays (samples, B): sigma_i z[:, i] of z (samples, n, B)."""
+    """n arrays (rows, B): sigma_i z[:, i] of z (rows, n, B), at most the trial's samples."""
     return tuple(sigma[i] * z[: st.samples, i] for i in range(st.n))
 
 
@@ -150,11 +150,10 @@ def sample_block(st, p, draws: Draws | None, start, C: int) -> SampleDraw | None
     if draws is None or (draws.noise is None and draws.torque is None and draws.noise_keys is None):
         return None
     cut = lambda xs: None if xs is None else tuple(jax.lax.dynamic_slice_in_dim(x, start, C) for x in xs)  # noqa: E731
-    noise = cut(draws.noise)
-    if draws.noise_keys is not None:
-        z = sample_normals(draws.noise_keys, C, st.n, st.dtype, start=start)
-        noise = tuple(p.sensor.sigma[i] * z[:, i] for i in range(st.n))
-    return SampleDraw(noise, cut(draws.torque))
+    if draws.noise_keys is None:
+        return SampleDraw(cut(draws.noise), cut(draws.torque))
+    z = sample_normals(draws.noise_keys, C, st.n, st.dtype, start=start)
+    return SampleDraw(_per_sample(st, z, p.sensor.sigma), cut(draws.torque))
 
 
 def with_amplitude(p, draws: Draws | None):
